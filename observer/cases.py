@@ -247,6 +247,7 @@ def run_case(case: int, *, params: EngineParameters | None = None, cycles: float
         "nominal_factor": nominal.params.rod_mass / params.rod_mass,
         "nominal_modes": nominal.modal.index, "cbar_condition": nominal.cbar_condition,
         "poles": gains.poles.tolist(), "linearized_at": gains.linearized_at,
+        "placement": gains.placement,
         "rms_theta_m_minus_theta": _rms(s["theta_m"] - s["theta"]),
         "wall_time_plant": wall_plant, "wall_time_observer": wall_obs,
         "observer_us_per_sample": 1e6 * wall_obs / t_s.size,

@@ -118,10 +118,13 @@ def cmd_observe(args) -> int:
     if args.cycles < 1:
         raise CliError(f"--cycles must be >= 1 engine cycle, got {args.cycles}")
     _positive("--nominal-factor", args.nominal_factor, "")
-    _positive("--bandwidth", args.bandwidth, "rad/s")
+    gain_options = {}
+    if args.bandwidth is not None:
+        _positive("--bandwidth", args.bandwidth, "rad/s")
+        gain_options["bandwidth"] = args.bandwidth
     res = run_case(args.case, params=params, cycles=args.cycles,
-                   nominal_factor=args.nominal_factor, bandwidth=args.bandwidth,
-                   progress=not args.quiet)
+                   nominal_factor=args.nominal_factor, progress=not args.quiet,
+                   **gain_options)
     out = Path(args.out)
     _case_outputs(res, out)
     write_report({args.case: res}, out, area=params.piston_area)
@@ -131,26 +134,32 @@ def cmd_observe(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
-    from .cases import run_case, simulate_case_plant
+    from .cases import CASES, run_case, simulate_case_plant
     from .report import table_markdown, write_report
 
     params = _params(args.params)
     if not (math.isfinite(args.cycles) and args.cycles >= 1):
         raise CliError(f"--cycles must be >= 1 engine cycle, got {args.cycles}")
     out = Path(args.out)
-    results, exact = {}, {}
+    results, exact, operating = {}, {}, {}
     for case in (1, 2):
         record = simulate_case_plant(case, params=params, cycles=args.cycles,
                                      progress=not args.quiet)
         results[case] = run_case(case, record=record)
         exact[case] = run_case(case, record=record, nominal_factor=1.0)
+        # kbar placed on the nominal model linearised at the case's initial
+        # speed instead of x_r = 0 (the issue's option; both reported)
+        operating[case] = run_case(case, record=record,
+                                   linearize_at=CASES[case]["theta_dot0"])
         _case_outputs(results[case], out)
+    variants = {"T_fe (kbar linearised at the initial speed)": operating}
     anim = None
     if not args.no_animation:
         anim = _animation(params, out, magnification=200.0, revolutions=1.0, rpm=700.0,
                           elastic=True, name="animation_case1.html").name
-    write_report(results, out, area=params.piston_area, exact_nominal=exact, animation=anim)
-    print(table_markdown(results, exact))
+    write_report(results, out, area=params.piston_area, exact_nominal=exact, animation=anim,
+                 variants=variants)
+    print(table_markdown(results, exact, variants))
     print(f"wrote {out}/ (report.html, table.md, figures, case CSV files)")
     return 0
 
@@ -195,8 +204,9 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument("--cycles", type=float, default=4.0, help="engine cycles (4)")
     o.add_argument("--nominal-factor", type=float, default=0.8,
                    help="nominal model parameters / engine parameters (0.8: 20 %% low)")
-    o.add_argument("--bandwidth", type=float, default=1.5e4,
-                   help="observer's Luenberger bandwidth in rad/s (1.5e4)")
+    o.add_argument("--bandwidth", type=float, default=None,
+                   help="observer's Luenberger bandwidth in rad/s "
+                        "(default: observer.design_gains', 2e4)")
     o.set_defaults(func=cmd_observe)
 
     r = sub.add_parser("reproduce", help="run the paper's two cases and write the results")

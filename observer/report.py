@@ -132,33 +132,52 @@ def _fig_scheme(plt, out: Path) -> Path:
     return path
 
 
-def table_markdown(results: dict[int, CaseResult], exact_nominal: dict | None = None) -> str:
-    """The accuracy table (Markdown) of both cases."""
+EXACT_NOMINAL_LABEL = "T_fe (exact-parameter nominal)"
+
+
+def table_markdown(results: dict[int, CaseResult], exact_nominal: dict | None = None,
+                   variants: dict[str, dict[int, CaseResult]] | None = None) -> str:
+    """The accuracy table (Markdown) of both cases.
+
+    ``exact_nominal`` (case -> result) and each of ``variants`` (row label ->
+    case -> result: the same plant run observed otherwise) add a T_fe row.
+    """
+    extra = dict(variants or {})
+    if exact_nominal:
+        extra = {EXACT_NOMINAL_LABEL: exact_nominal, **extra}
     lines = ["| case | X | eps_X = RMS(X - T_fa)/RMS(T_fa) | RMS(X - T_f)/RMS(T_f) |",
              "|---|---|---|---|"]
     for c, res in sorted(results.items()):
         tab = accuracy_table(res)
         for k in (*FRICTION_ESTIMATES, "T_fa"):
             lines.append(f"| {c} | {k} | {tab[k]['vs_T_fa']:.4f} | {tab[k]['vs_T_f']:.4f} |")
-        if exact_nominal and c in exact_nominal:
-            t2 = accuracy_table(exact_nominal[c])
-            lines.append(f"| {c} | T_fe (exact-parameter nominal) | {t2['T_fe']['vs_T_fa']:.4f}"
-                         f" | {t2['T_fe']['vs_T_f']:.4f} |")
+        for label, by_case in extra.items():
+            if c in by_case:
+                t2 = accuracy_table(by_case[c])["T_fe"]
+                lines.append(f"| {c} | {label} | {t2['vs_T_fa']:.4f} | {t2['vs_T_f']:.4f} |")
     lines.append("")
     lines.append("Over the last 720 deg of crank rotation of each run.")
     for c, res in sorted(results.items()):
         i = res.info
+        poles = sorted(-np.asarray(i["poles"]))
         lines.append(f"Case {c}: load {i['load']} N m, speed fall {100 * i['speed_fall']:.1f} %, "
                      f"{i['cycles']:.2f} cycles, RMS(theta_m - theta) = "
                      f"{i['rms_theta_m_minus_theta']:.3g} rad, cond(Cbar) = "
-                     f"{i['cbar_condition']:.1f}, nominal modes {i['nominal_modes']}, "
-                     f"observer {i['observer_us_per_sample']:.0f} us/sample.")
+                     f"{i['cbar_condition']:.1f}, nominal modes {i['nominal_modes']}; "
+                     f"sensors at {i['sample_rate'] / 1e3:g} kHz; observer poles "
+                     f"-{poles[0]:.3g} .. -{poles[-1]:.3g} 1/s ({i['placement']} kbar, "
+                     f"linearised at {i['linearized_at']}), "
+                     f"{i['observer_us_per_sample']:.0f} us/sample.")
     return "\n".join(lines) + "\n"
 
 
 def write_report(results: dict[int, CaseResult], out, *, area: float,
-                 exact_nominal: dict | None = None, animation: str | None = None) -> Path:
-    """Write figures (PNG), ``table.md`` and ``report.html`` into ``out``."""
+                 exact_nominal: dict | None = None, animation: str | None = None,
+                 variants: dict[str, dict[int, CaseResult]] | None = None) -> Path:
+    """Write figures (PNG), ``table.md`` and ``report.html`` into ``out``.
+
+    ``exact_nominal`` and ``variants``: extra T_fe rows, see :func:`table_markdown`.
+    """
     plt = _plt()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -172,7 +191,7 @@ def write_report(results: dict[int, CaseResult], out, *, area: float,
         figs.append(_fig_friction(plt, results[1], 15, ("T_f", "T_fa", "T_fe"), out))
     if 2 in results:
         figs.append(_fig_friction(plt, results[2], 16, ("T_f", "T_fa", "T_fe"), out))
-    table = table_markdown(results, exact_nominal)
+    table = table_markdown(results, exact_nominal, variants)
     (out / "table.md").write_text(table)
     rows = "".join(f'<figure><img src="{html.escape(f.name)}" width="640"></figure>\n'
                    for f in figs)

@@ -324,30 +324,86 @@ class ObserverGains:
     boundary_layer: np.ndarray  # (3,) phi_i in rad; 0 means sgn
     poles: np.ndarray           # the placed poles (1/s)
     linearized_at: str
+    placement: str = "given"    # how design_gains chose kbar; "given": by the caller
 
 
-def design_gains(model: NominalModel, *, bandwidth: float = 1.5e4, eta=(1e-3, 1e-4, 1e-4),
+PLACEMENTS = ("decoupled", "robust")
+
+
+def _decoupled_gain(a: np.ndarray, poles: np.ndarray) -> np.ndarray:
+    """kbar that places ``poles`` and decouples the linearised error dynamics.
+
+    With A = [[0, I], [A21, A22]] and C = [I, 0], the error e = x_hat - x
+    (positions e_p, rates e_v) obeys e_p' = -K1 e_p + e_v,
+    e_v' = (A21 - K2) e_p + A22 e_v, i.e.
+
+        e_p'' + (K1 - A22) e_p' + (K2 - A21 - A22 K1) e_p = 0.
+
+    K1 = A22 + diag(alpha), K2 = A21 + A22 K1 + diag(beta) leaves three
+    independent channels e_i'' + alpha_i e_i' + beta_i e_i = 0, channel i
+    with the poles ``poles[2 i]``, ``poles[2 i + 1]`` (alpha = -(p + p'),
+    beta = p p'). Cross-channel gains are then only the nominal model's own
+    couplings.
+    """
+    pairs = np.asarray(poles, dtype=float).reshape(3, 2)
+    alpha = -(pairs[:, 0] + pairs[:, 1])
+    beta = pairs[:, 0] * pairs[:, 1]
+    a21, a22 = a[3:, :3], a[3:, 3:]
+    k1 = a22 + np.diag(alpha)
+    k2 = a21 + a22 @ k1 + np.diag(beta)
+    return np.vstack([k1, k2])
+
+
+def design_gains(model: NominalModel, *, bandwidth: float = 2.0e4, eta=(1e-3, 1e-4, 1e-4),
                  rate_error_bound=(1.0, 0.5, 0.5), df_max=(300.0, 3e4, 3e4),
-                 boundary_layer=(2e-4, 2e-5, 2e-5), linearize_at: float | None = None
-                 ) -> ObserverGains:
+                 boundary_layer=(2e-4, 2e-5, 2e-5), linearize_at: float | None = None,
+                 placement: str = "decoupled") -> ObserverGains:
     """Observer gains: kbar by pole placement, switching gains' constants.
 
     Parameters
     ----------
     bandwidth : float
-        Luenberger poles at -bandwidth x (1.0, 1.1, ..., 1.5), rad/s. The
-        default 1.5e4 was chosen by measurement on the two cases (2-4 engine
-        cycles, 20 %-low and exact nominal): eps_fe was 0.07 / 0.12-0.13 at
-        1.5e4, 0.09 / 0.13-0.26 at 2e4, 0.09-0.29 at 1e4 and 0.14-0.35 at 2.5e4
-        (case 1 / case 2): the friction estimate is sensitive to it.
+        Luenberger poles at -bandwidth x (1.0, 1.1, ..., 1.5), rad/s; with
+        ``placement="decoupled"`` theta's error channel gets (1.0, 1.1), q1's
+        (1.2, 1.3), q2's (1.4, 1.5). Default 2e4, chosen by measurement on
+        the two cases (below).
     linearize_at : float, optional
         Crank speed (rad/s) of the linearisation; default x_r = 0 (the paper).
+    placement : {"decoupled", "robust"}
+        How kbar places those poles (with three outputs, many gains do).
+        ``"decoupled"`` (default): the gain that makes the linearised error
+        dynamics three independent second-order channels, so that an error
+        of the modal estimates does not reach the theta_dot equation through
+        cross gains. ``"robust"``: scipy's ``place_poles`` (Tits-Yang, well
+        conditioned eigenvectors), whose cross gain from q2's error into
+        theta_ddot reached 5e7 1/s^2, 600 times the nominal model's own
+        coupling: around firing TDC, where two modes cannot follow the
+        measured q2 (the static deflection needs more modes), that gain
+        fed a 2.5e-5 rad error of q2 into theta_ddot's injection (1.3e3
+        rad/s^2 at its peak, mostly but not wholly cancelled by theta's own
+        term; the rest, ~20 rad/s^2, is 5 N m of friction error).
+        eps_fe measured over the last cycle of four (20 %-low nominal,
+        0.5 % structural damping) for bandwidth 1e4 / 1.5e4 / 2e4 / 2.5e4 /
+        3e4 rad/s:
+
+        ========  =======================================  ======================
+        case      decoupled                                robust
+        ========  =======================================  ======================
+        1         0.100 / 0.073 / 0.081 / 0.110 / 0.153    0.127 / 0.183 / 0.143
+        2         0.228 / 0.145 / 0.117 / 0.123 / 0.152    0.298 / 0.424 / 0.665
+        ========  =======================================  ======================
+
+        Decoupled gave the same figures at 2 % damping; robust did not
+        (0.121 / 0.072 / 0.093 in case 1), which is how the coupling was
+        found.
     eta, rate_error_bound, df_max, boundary_layer : 3 floats each
         eq. 22's eta_i, the desired bounds on the rate errors, the guessed
         largest model error of the rate equations, the boundary layers.
     """
     if not (math.isfinite(bandwidth) and bandwidth > 0):
         raise ValueError(f"bandwidth must be > 0 rad/s, got {bandwidth!r}")
+    if placement not in PLACEMENTS:
+        raise ValueError(f"placement must be one of {PLACEMENTS}, got {placement!r}")
     vals = {}
     for name, v in (("eta", eta), ("rate_error_bound", rate_error_bound), ("df_max", df_max),
                     ("boundary_layer", boundary_layer)):
@@ -365,18 +421,20 @@ def design_gains(model: NominalModel, *, bandwidth: float = 1.5e4, eta=(1e-3, 1e
     a = model.linearize(x0)
     c = np.hstack([np.eye(3), np.zeros((3, 3))])
     poles = -bandwidth * np.array([1.0, 1.1, 1.2, 1.3, 1.4, 1.5])
-    with warnings.catch_warnings():
-        # scipy warns when its robustness iteration stops early; the poles
-        # themselves are checked right below
-        warnings.simplefilter("ignore", UserWarning)
-        res = place_poles(a.T, c.T, poles, method="YT")
-    kbar = res.gain_matrix.T
-    got = np.sort(np.linalg.eigvals(a - kbar @ c).real)
-    if not np.allclose(got, np.sort(poles), rtol=1e-6):
+    if placement == "decoupled":
+        kbar = _decoupled_gain(a, poles)
+    else:
+        with warnings.catch_warnings():
+            # scipy warns when its robustness iteration stops early; the poles
+            # themselves are checked right below
+            warnings.simplefilter("ignore", UserWarning)
+            kbar = place_poles(a.T, c.T, poles, method="YT").gain_matrix.T
+    got = np.linalg.eigvals(a - kbar @ c)
+    if not (np.allclose(np.sort(got.real), np.sort(poles), rtol=1e-6)
+            and np.all(np.abs(got.imag) <= 1e-6 * bandwidth)):
         raise RuntimeError(f"pole placement failed: wanted {poles}, got {got}")
     return ObserverGains(kbar, vals["eta"], vals["rate_error_bound"], vals["df_max"],
-                         vals["boundary_layer"], np.sort(res.computed_poles.real),
-                         where)
+                         vals["boundary_layer"], np.sort(got.real), where, placement)
 
 
 class SlidingModeObserver(Estimator):

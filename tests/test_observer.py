@@ -100,9 +100,48 @@ def test_gains_placed_poles_and_operating_point():
     nm = NominalModel(P0)
     g0 = design_gains(nm)
     g1 = design_gains(nm, linearize_at=150.0)
-    assert np.allclose(g0.poles, -1.5e4 * np.array([1.5, 1.4, 1.3, 1.2, 1.1, 1.0]), rtol=1e-6)
+    g2 = design_gains(nm, placement="robust")
+    for g in (g0, g1, g2):
+        assert np.allclose(g.poles, -2e4 * np.array([1.5, 1.4, 1.3, 1.2, 1.1, 1.0]), rtol=1e-6)
+        assert g.kbar.shape == (6, 3)
     assert g0.linearized_at == "x_r = 0" and "150" in g1.linearized_at
-    assert g0.kbar.shape == (6, 3)
+    assert (g0.placement, g2.placement) == ("decoupled", "robust")
+    with pytest.raises(ValueError, match="placement"):
+        design_gains(nm, placement="YT")
+
+
+@pytest.mark.parametrize("linearize_at", [None, 150.0])
+def test_decoupled_gains_decouple_the_error_channels(linearize_at):
+    # The linearised error e = (e_p, e_v) of positions and rates obeys
+    # e' = (A - kbar C) e. Started in one channel (theta, q1 or q2) with
+    # e_p = 1 and d(e_p)/dt = 0 there, zero elsewhere, it stays in that
+    # channel: the other channels' position errors and their derivatives
+    # (e_v - K1 e_p, K1 = kbar's upper block) stay at round-off, below 1e-9
+    # (~1e7 eps: the matrix's entries span 1 .. 1e9), while the started
+    # channel decays with its own two poles,
+    # e(t) = (p2 e^(p1 t) - p1 e^(p2 t)) / (p2 - p1), to 1e-7 relative.
+    from scipy.linalg import expm
+
+    nm = NominalModel(P0)
+    x0 = np.zeros(6)
+    if linearize_at is not None:
+        x0[3] = linearize_at
+    g = design_gains(nm, linearize_at=linearize_at)
+    k1 = g.kbar[:3]
+    m = nm.linearize(x0) - g.kbar @ np.hstack([np.eye(3), np.zeros((3, 3))])
+    pairs = -2e4 * np.array([[1.0, 1.1], [1.2, 1.3], [1.4, 1.5]])
+    for ch in range(3):
+        ep0 = np.zeros(3)
+        ep0[ch] = 1.0
+        p1, p2 = pairs[ch]
+        others = [k for k in range(3) if k != ch]
+        for t in (2e-5, 1e-4, 3e-4):
+            e = expm(m * t) @ np.concatenate([ep0, k1 @ ep0])
+            ep, ep_dot = e[:3], e[3:] - k1 @ e[:3]
+            own = (p2 * math.exp(p1 * t) - p1 * math.exp(p2 * t)) / (p2 - p1)
+            assert ep[ch] == pytest.approx(own, rel=1e-7, abs=1e-12)
+            assert np.all(np.abs(ep[others]) < 1e-9)
+            assert np.all(np.abs(ep_dot[others]) / abs(p1) < 1e-9)  # over its time constant
 
 
 @pytest.mark.parametrize("case", [1, 2])
@@ -192,3 +231,41 @@ def test_robust_to_quantisation_and_noise(records):
     nominal = NominalModel(P0)
     for case in (1, 2):
         assert _first_revolution_error(records[case], nominal, transform) < 0.01
+
+
+def test_accuracy_table_and_report_rows_on_known_signals():
+    # synthetic signals with known errors (no plant): over two cycles,
+    # T_fa = -5 + sin(theta) and X = T_fa + a_X sin(3 theta) in the last
+    # cycle (a different error before it, which the table must ignore), so
+    # RMS(X - T_fa) / RMS(T_fa) = (a_X / sqrt 2) / sqrt(25 + 1/2) exactly
+    # over whole periods; the grid has 7200 points a cycle, offset by half a
+    # step so that the last 720 deg hold exactly 7200 of them: the sampled
+    # RMS of whole periods is then exact to round-off (1e-12)
+    from observer.cases import CaseResult
+    from observer.report import EXACT_NOMINAL_LABEL, table_markdown
+
+    theta = (np.arange(14400) + 0.5) * (8 * np.pi / 14400)
+    last = theta >= theta[-1] - 4 * np.pi
+    tfa = -5.0 + np.sin(theta)
+    amp = {"T_fc": 1.0, "T_fm": 0.01, "T_fe": 0.1, "T_fe_twist": 0.05}
+
+    def result(scale):
+        s = {"theta": theta, "T_fa": tfa, "T_f": tfa.copy()}
+        for k, a in amp.items():
+            s[k] = tfa + np.where(last, scale * a * np.sin(3 * theta), 7.0)
+        info = {"load": 22.0, "speed_fall": 0.1, "cycles": 2.0, "rms_theta_m_minus_theta": 1e-6,
+                "cbar_condition": 90.0, "nominal_modes": (0, 1), "sample_rate": 1e5,
+                "poles": [-2e4, -2.2e4], "placement": "decoupled",
+                "linearized_at": "x_r = 0", "observer_us_per_sample": 3.0}
+        return CaseResult(1, theta, s, info)
+
+    rms_fa = math.sqrt(25.0 + 0.5)
+    tab = accuracy_table(result(1.0))
+    for k, a in amp.items():
+        assert tab[k]["vs_T_fa"] == pytest.approx(a / math.sqrt(2) / rms_fa, rel=1e-12)
+    text = table_markdown({1: result(1.0)}, {1: result(2.0)}, {"T_fe (other)": {1: result(3.0)}})
+    want = {EXACT_NOMINAL_LABEL: 2.0, "T_fe (other)": 3.0}
+    for label, scale in want.items():
+        row = next(line for line in text.splitlines() if f"| {label} |" in line)
+        assert f"{scale * 0.1 / math.sqrt(2) / rms_fa:.4f}" in row
+    assert "decoupled kbar" in text and "100 kHz" in text
