@@ -212,8 +212,13 @@ def test_fast_observer_matches_reference_on_record(nominal, gains, record, strid
         xs, xd = _run_steps(obs, t, y, pg, LOAD)
         assert _rel(xs, xs_ref) < tol
         assert _rel(xd, xd_ref) < tol
-        assert np.allclose(obs.injection, ref_obs.injection, rtol=0,
-                           atol=1e-9 * np.max(np.abs(ref_obs.injection)))
+        # the injection is a term of x_hat_dot: the same bound on the same
+        # scale, per component (an absolute 1e-9 of the largest injection
+        # component failed for q1's rate once the gains were decoupled: its
+        # 6e8 1/s^2 diagonal gain times the ~2e-14 rad round-off of q1_m =
+        # 5.9 (y1 - y2) - 54 y3 is 1.4e-5 rad/s^2, 7e-11 of q1_ddot's scale)
+        assert np.all(np.abs(obs.injection - ref_obs.injection)
+                      < tol * np.max(np.abs(xd_ref), axis=0))
         results[backend] = (xs, xd)
         # run() over the record gives the same as stepping, and the same state
         obs2 = SlidingModeObserver(nominal, gains, X0)
