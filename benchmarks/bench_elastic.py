@@ -47,7 +47,8 @@ def real_time_factor(plant: CrankSlider, span_deg: float = 720.0, repeats: int =
                  "real_time_factor": t_end / t["best"], "success": bool(res.success),
                  "nfev": int(st["nfev"]), "njev": int(st["njev"]), "nlu": int(st["nlu"]),
                  "method": st["method"], "rtol": st["rtol"],
-                 "max_constraint_residual_m": st.get("max_constraint_residual")}
+                 "max_constraint_residual_m": st.get("max_constraint_residual"),
+                 "damping_ratio": plant.params.structural_damping_ratio}
 
 
 def accuracy_window(plant: CrankSlider, cycle_res, start_deg: float = 330.0,

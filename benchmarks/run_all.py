@@ -531,13 +531,15 @@ def _render_profile(p: dict, add, elastic: dict | None = None) -> None:
         f"see into): {p['pinocchio_frac'] * 100:.0f} %.\n")
     if elastic:
         rt = elastic["real_time"]
+        zeta = rt.get("damping_ratio")  # absent in results written before it was recorded
+        damping = "" if zeta is None else f"{zeta * 100:g} % damping, "
         add(f"Start-up: these first {p['deg']:.0f} deg ({p['deg'] / rt['span_deg'] * 100:.1f} % "
             f"of the cycle) take {p['nfev'] / rt['nfev'] * 100:.0f} % of the one-cycle run's "
             f"right-hand sides ({p['nfev']} of {rt['nfev']}) and "
             f"{p['wall_s_unprofiled'] / rt['wall_s'] * 100:.0f} % of its wall time: the run "
             "starts with zero elastic deflection, and Radau follows the ringing of the lightly "
-            "damped high lumped modes (2 % damping, up to 1e5 Hz) until it has decayed below "
-            "the tolerance.\n")
+            f"damped high lumped modes ({damping}up to 1e5 Hz) until it has decayed below the "
+            "tolerance.\n")
     add("| group (cumulative) | share | calls |")
     add("|---|---|---|")
     for k, v in p["groups"].items():

@@ -139,8 +139,15 @@ class EngineParameters:
     density, young_modulus, poisson_ratio : float
         Crankshaft steel: 7850 kg/m^3, 210 GPa, 0.3. The rod uses the same steel.
     structural_damping_ratio : float
-        Damping ratio of every elastic mode (dimensionless, 0.02: typical of
-        forged steel crankshafts with their bearings; used by the elastic plant).
+        Damping ratio of every elastic mode (dimensionless; used by the
+        elastic plant). Default 0.005: a lightly damped steel crankshaft
+        without a torsional damper. The paper's detailed model has no
+        structural damping at all (its eq. 5-7), but an undamped plant keeps
+        the lumping's artefact modes (up to 1e5 Hz) ringing: a four-cycle
+        700 rpm run took over 15 min of CPU at 0 against 65 s at 0.005. The
+        elastic part of the encoder signal, and with it the error of P-omega
+        on the raw encoder, depends on this choice: at 700 rpm eps_fc was
+        0.58 / 0.74 / 1.03 / 1.48 at 0.02 / 0.01 / 0.005 / 0.0025.
     gravity : float
         Gravitational acceleration in m/s^2 along the cylinder axis, positive
         when it pulls the piston from the cylinder head towards the crank
@@ -180,7 +187,7 @@ class EngineParameters:
     density: float = 7850.0
     young_modulus: float = 2.1e11
     poisson_ratio: float = 0.3
-    structural_damping_ratio: float = 0.02
+    structural_damping_ratio: float = 0.005
     gravity: float = 9.81
     crankcase_pressure: float = 101325.0
     friction: FrictionParameters = field(

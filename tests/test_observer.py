@@ -171,9 +171,10 @@ def test_comparison_not_degenerate(results, exact_nominal, case):
     assert np.any(r.T_fc > 0)
     # the plant keeps modes the nominal lacks: theta_m differs from theta
     assert r.info["rms_theta_m_minus_theta"] > 1e-7
-    # eps_fc of order 1 (the issue: "at least about 1" at 700 rpm; this
-    # plant gives 0.58 at 700 and 4 at 1432 rpm)
-    assert accuracy_table(r)["T_fc"]["vs_T_fa"] > 0.5
+    # eps_fc "at least about 1" at 700 rpm (the issue); measured 1.03 at
+    # 700 and 4.7 at 1432 rpm with the default 0.5 % structural damping
+    # (0.58 and 3.6 at 2 %: see EngineParameters.structural_damping_ratio)
+    assert accuracy_table(r)["T_fc"]["vs_T_fa"] >= (0.95 if case == 1 else 1.0)
     # at least four cycles, speed falling 10-20 %
     assert r.info["cycles"] >= 4.0
     assert 0.08 <= r.info["speed_fall"] <= 0.20
