@@ -81,7 +81,9 @@ def _fig_friction(plt, res: CaseResult, n: int, names, out: Path) -> Path:
     styles = {"T_f": "-", "T_fa": "--", "T_fc": ":", "T_fe": ":", "T_fm": "-.",
               "T_fe_twist": "-."}
     for k in names:
-        ax.plot(deg, s[k], styles.get(k, "-"), lw=1, label=k)
+        # the plant's T_f drawn on top, so that a wildly swinging T_fc cannot hide it
+        top = {"lw": 1.4, "zorder": 3} if k == "T_f" else {"lw": 1}
+        ax.plot(deg, s[k], styles.get(k, "-"), label=k, **top)
     _ylim(ax, [s[k] for k in names], _settled(res))
     ax.set_xlabel("crank angle (deg)")
     ax.set_ylabel("friction torque (N m)")
