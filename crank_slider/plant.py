@@ -465,12 +465,17 @@ class CrankSlider:
         Rigid plant: DOP853 at rtol 1e-10 (not stiff; explicit high order was
         cheapest in right-hand sides per revolution). Elastic plant: Radau at
         rtol 1e-6. The lumped shaft's highest modes reach ~1e5 Hz, so an
-        explicit method is held to ~10 us steps by stability; measured over
-        half a revolution around firing TDC at 1432 rpm, Radau at rtol 1e-6
-        took 5.4 s against 9.1 s for DOP853 at 1e-8 and 22 s for BDF at 1e-6,
-        and agreed with DOP853 to 2e-7 relative in q1 and 1e-10 in crank speed:
-        its step is set by accuracy on the excited modes, which keeps the
-        modes below 3 kHz resolved (tests/test_elastic_plant.py checks this).
+        explicit method is held to ~10 us steps by stability. Measured over
+        one firing engine cycle at 1432 rpm from zero deflection (0.5 % modal
+        damping), Radau at rtol 1e-6 took 12.7 s (69 k right-hand sides)
+        against 20.4 s (202 k) for DOP853 at 1e-8, and agreed with it to
+        1.2e-8 relative in q1, 4e-7 in q2 and 2e-10 in crank speed; over the
+        first half revolution alone, where the start-up ringing of the
+        lightly damped lumped modes sets Radau's step, DOP853 was ahead
+        (8.6 s against 10.4 s) and BDF at 1e-6 took 77 s. Radau's step is
+        set by accuracy on the excited modes, which keeps the modes below
+        3 kHz resolved (tests/test_elastic_plant.py checks this). (At 2 %
+        damping: 5.4 s against 9.1 s over half a revolution.)
         """
         return ("Radau", 1e-6) if self.elastic else ("DOP853", 1e-10)
 
