@@ -8,7 +8,7 @@ values the observer package is judged against.
 from .friction import FrictionComponents, FrictionParameters
 from .params import EngineParameters, ParameterError
 from .plant import AssemblyError, CrankSlider, DynamicsSolution
-from .simulate import SimulationError, SimulationResult, simulate
+from .simulate import SimulationError, SimulationResult, signal_unit, simulate
 from .urdf import ElasticSpec, build_urdf
 
 __all__ = [
@@ -23,6 +23,7 @@ __all__ = [
     "SimulationError",
     "SimulationResult",
     "build_urdf",
+    "signal_unit",
     "simulate",
 ]
 __version__ = "0.1.0"

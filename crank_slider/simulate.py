@@ -17,6 +17,7 @@ rtol 1e-10 than Radau or BDF, which also damp oscillations numerically
 from __future__ import annotations
 
 import math
+import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -31,7 +32,8 @@ from .plant import FRICTION_TERMS
 if TYPE_CHECKING:  # pragma: no cover
     from .plant import CrankSlider
 
-__all__ = ["simulate", "evaluate_signals", "SimulationResult", "SimulationError"]
+__all__ = ["simulate", "evaluate_signals", "SimulationResult", "SimulationError",
+           "signal_unit"]
 
 LoadSpec = float | Callable[[float], float]
 
@@ -41,6 +43,31 @@ class SimulationError(ValueError):
 
 
 WORK_NAMES = ("gas", "load") + FRICTION_TERMS + ("damping",)
+
+# SI unit of each signal: by exact name, then by prefix (angles: theta, the
+# sensors y1..y3, the throw angle and the modal coordinates q1, q2, ... in rad)
+_UNITS = {"piston_position": "m", "piston_velocity": "m/s", "p_gas": "Pa",
+          "gas_torque": "N m", "load_torque": "N m", "kinetic_energy": "J",
+          "potential_energy": "J", "constraint_residual": "m", "solver_iterations": "",
+          "throw_angle": "rad"}
+_UNIT_PREFIXES = (("T_", "N m"), ("Q_", "N m"), ("F_", "N"), ("work_", "J"))
+_ANGLES = re.compile(r"^(theta|y\d+|q\d+)(_dot|_ddot)?$")
+
+
+def signal_unit(name: str) -> str:
+    """SI unit of a signal of :class:`SimulationResult` ("" if dimensionless).
+
+    Raises KeyError for a name that is not one of its signals' names.
+    """
+    if name in _UNITS:
+        return _UNITS[name]
+    for prefix, unit in _UNIT_PREFIXES:
+        if name.startswith(prefix):
+            return unit
+    m = _ANGLES.match(name)
+    if m:
+        return {None: "rad", "_dot": "rad/s", "_ddot": "rad/s^2"}[m.group(2)]
+    raise KeyError(f"no unit known for signal {name!r}")
 
 
 @dataclass
@@ -143,7 +170,8 @@ class SimulationResult:
                        header["message"], header["stats"], header["meta"])
 
     def plot(self, names=("theta_dot", "T_f"), *, ax=None):
-        """Plot some signals against crank angle in degrees; returns the axes."""
+        """Plot some signals against crank angle in degrees, each labelled with
+        its unit (:func:`signal_unit`); returns the axes."""
         import matplotlib.pyplot as plt
 
         if ax is None:
@@ -153,7 +181,8 @@ class SimulationResult:
         deg = np.degrees(self.signals["theta"])
         for a, n in zip(ax, names, strict=False):
             a.plot(deg, self.signals[n], lw=1)
-            a.set_ylabel(n)
+            unit = signal_unit(n)
+            a.set_ylabel(f"{n} ({unit})" if unit else n)
             a.grid(True, alpha=0.3)
         ax[-1].set_xlabel("crank angle (deg)")
         return ax

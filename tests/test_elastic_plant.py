@@ -228,3 +228,32 @@ def test_firing_1432_rpm_elastic_signals():
     assert amp(r.y1 - r.theta) > 1e-4
     assert amp(r.q1) > amp(r.q3) and amp(r.q2) > amp(r.q3)
     assert r.stats["max_constraint_residual"] < 1e-9
+
+
+def test_every_signal_has_a_unit_and_plots_label_it(plant):
+    # every signal an elastic run returns (all outputs, then sensors only)
+    # has an SI unit; spot checks against the documented units; plot()'s
+    # axis labels carry them
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from crank_slider.simulate import signal_unit
+
+    span = (0.0, math.radians(2.0) / 150.0)
+    full = simulate(plant, span, theta_dot0=150.0, load=31.0)
+    sensors = simulate(plant, span, theta_dot0=150.0, load=31.0, outputs="sensors")
+    units = {n: signal_unit(n) for n in (*full.signals, *sensors.signals)}
+    assert {n for n, u in units.items() if not u} == {"solver_iterations"}
+    want = {"theta": "rad", "theta_ddot": "rad/s^2", "q2_dot": "rad/s", "y3_ddot": "rad/s^2",
+            "T_f": "N m", "T_skirt": "N m", "F_skirt": "N", "Q_valve_train": "N m",
+            "work_gas": "J", "p_gas": "Pa", "piston_velocity": "m/s",
+            "constraint_residual": "m", "throw_angle": "rad"}
+    assert {n: units[n] for n in want} == want
+    with pytest.raises(KeyError, match="no unit"):
+        signal_unit("theta_dddot")
+    ax = full.plot(("theta_dot", "T_f", "y1_ddot"))
+    assert [a.get_ylabel() for a in ax] == ["theta_dot (rad/s)", "T_f (N m)",
+                                            "y1_ddot (rad/s^2)"]
+    plt.close("all")
