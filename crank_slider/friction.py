@@ -77,6 +77,8 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .errors import ParameterError
+
 __all__ = [
     "FrictionComponents",
     "FrictionParameters",
@@ -212,9 +214,11 @@ class FrictionParameters:
 
     Raises
     ------
-    ValueError
-        If a field is not finite, a count is not an integer >= 0, or a
-        value is outside its allowed range; the message names the field.
+    ParameterError
+        (a ValueError, as for :class:`~crank_slider.EngineParameters`) if a
+        field is not finite, a count is not an integer >= 0, or a value is
+        outside its allowed range; the message names the field, its unit and
+        the allowed range.
     """
 
     # [-] two compression rings (plus an oil-control ring, which Table 1
@@ -258,7 +262,7 @@ class FrictionParameters:
         for name in ("n_compression_rings", "n_valves"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
-                raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
+                raise ParameterError(f"{name} must be an integer >= 0, got {value!r}")
         positive = (
             ("ring_width", "m"),
             ("oil_viscosity", "Pa s"),
@@ -285,9 +289,10 @@ class FrictionParameters:
                 if isinstance(value, bool) or not (
                     math.isfinite(number) and (number > 0.0 if strict else number >= 0.0)
                 ):
-                    raise ValueError(f"{name} [{unit}] must be finite and {allowed}, got {value!r}")
+                    raise ParameterError(
+                        f"{name} [{unit}] must be finite and {allowed}, got {value!r}")
         if self.window_width_deg >= 90.0:
-            raise ValueError(
+            raise ParameterError(
                 "window_width_deg [deg] must be finite, > 0 and < 90 (the "
                 f"ring window is 180 deg long), got {self.window_width_deg!r}"
             )

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import tomli_w
 
+from .errors import ParameterError
 from .friction import FrictionParameters
 
 __all__ = ["EngineParameters", "ParameterError"]
@@ -41,10 +42,6 @@ __all__ = ["EngineParameters", "ParameterError"]
 FRICTION_SCALE = 0.3145843428
 FRICTION_CALIBRATION_FMEP = 1.6e5  # Pa
 FRICTION_CALIBRATION_SPEED = 1000 * math.pi / 30  # rad/s
-
-
-class ParameterError(ValueError):
-    """A parameter is outside its allowed range (the message names it)."""
 
 
 # Fields that are lengths (scaled by ``scaled(..., geometry=True)`` only).

@@ -502,9 +502,12 @@ def test_fmep_argument_validation():
     ],
 )
 def test_validation_names_field(field, value):
-    with pytest.raises(ValueError, match=field):
+    # ParameterError, as EngineParameters raises (a ValueError subclass)
+    from crank_slider import ParameterError
+
+    with pytest.raises(ParameterError, match=field):
         FrictionParameters(**{field: value})
-    with pytest.raises(ValueError, match=field):
+    with pytest.raises(ParameterError, match=field):
         FrictionParameters().replace(**{field: value})  # replace re-validates
 
 
