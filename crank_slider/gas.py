@@ -29,6 +29,7 @@ Models
 from __future__ import annotations
 
 import csv
+import functools
 import math
 import os
 import tempfile
@@ -631,6 +632,18 @@ def _crank_slider_volume(
     return v_c + area * (r + l - x), -area * dx
 
 
+@functools.lru_cache(maxsize=16)
+def _wiebe_table(model: WiebeDieselPressure) -> GasPressureTable:
+    """The closed-cycle integration of a trace, once per set of field values.
+
+    Building a table takes ~80 ms and ``simulate(gas="default")`` and the
+    observer's cases build the same one again and again; a frozen
+    dataclass's hash and equality are its fields', and the table itself is
+    frozen with read-only arrays, so equal models can share it.
+    """
+    return model._build_table()
+
+
 @dataclass(frozen=True)
 class WiebeDieselPressure:
     """Single-zone diesel cylinder pressure with Wiebe heat release.
@@ -842,7 +855,7 @@ class WiebeDieselPressure:
 
     def __post_init__(self) -> None:
         self._validate()
-        object.__setattr__(self, "_table", self._build_table())
+        object.__setattr__(self, "_table", _wiebe_table(self))
 
     @classmethod
     def default(cls) -> WiebeDieselPressure:

@@ -618,3 +618,17 @@ def test_scalar_path_input_types(firing):
             with np.errstate(invalid="ignore"):
                 for bad in (math.nan, math.inf, -math.inf):
                     assert math.isnan(f(bad))
+
+
+def test_equal_wiebe_models_share_one_table_built_like_a_fresh_one():
+    # the closed-cycle integration is cached per set of field values: equal
+    # models share the (frozen, read-only) table, a changed field builds
+    # its own, and the shared table is bit-identical to a fresh build
+    a = WiebeDieselPressure(heat_release=480.0)
+    b = WiebeDieselPressure(heat_release=480.0)
+    c = WiebeDieselPressure(heat_release=481.0)
+    assert a.table is b.table and a.table is not c.table
+    fresh = a._build_table()
+    assert np.array_equal(a.table.pressure_pa, fresh.pressure_pa)
+    assert np.array_equal(a.table.crank_angle_deg, fresh.crank_angle_deg)
+    assert not a.table.pressure_pa.flags.writeable
