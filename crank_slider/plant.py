@@ -37,6 +37,10 @@ from .friction import FrictionComponents, friction_components
 from .urdf import ElasticSpec, build_urdf
 
 if TYPE_CHECKING:  # pragma: no cover
+    from collections.abc import Callable
+
+    from numpy.typing import ArrayLike
+
     from .params import EngineParameters
 
 __all__ = ["CrankSlider", "DynamicsSolution", "AssemblyError"]
@@ -72,6 +76,19 @@ class DynamicsSolution:
     constraint_forces: np.ndarray
     iterations: int
     residual: float
+
+
+def _over_angles(fn: Callable[[float], float], theta: ArrayLike) -> float | np.ndarray:
+    """fn over crank angles (rad): a float for a number, an array of theta's shape otherwise."""
+    arr = np.asarray(theta, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"theta must be finite (rad), got {theta!r}")
+    if arr.ndim == 0:
+        return fn(float(arr))
+    out = np.empty(arr.shape)
+    for idx, th in np.ndenumerate(arr):
+        out[idx] = fn(float(th))
+    return out
 
 
 class CrankSlider:
@@ -361,29 +378,39 @@ class CrankSlider:
             self._rigid_plant = CrankSlider(self.params, elastic=False)
         return self._rigid_plant
 
-    def piston_position(self, theta: float) -> float:
+    def piston_position(self, theta: ArrayLike) -> float | np.ndarray:
         """Distance from the crank axis to the gudgeon pin along I in m (r + l at TDC).
 
         A rigid-kinematics query: the assembled rigid mechanism's piston
-        frame, from the Pinocchio model.
+        frame, from the Pinocchio model. ``theta`` in rad, a number or an
+        array (a float or an array of its shape is returned).
         """
         rig = self._rigid()
-        q, _ = rig.assemble(float(theta))
         m, d = rig.model, rig.data
-        P.forward_kinematics(m, d, q)
-        P.update_frames(m, d)
-        return float(d.oMf[rig.f_piston].translation[0])
 
-    def effective_inertia(self, theta: float) -> float:
+        def one(th: float) -> float:
+            q, _ = rig.assemble(th)
+            P.forward_kinematics(m, d, q)
+            P.update_frames(m, d)
+            return float(d.oMf[rig.f_piston].translation[0])
+
+        return _over_angles(one, theta)
+
+    def effective_inertia(self, theta: ArrayLike) -> float | np.ndarray:
         """J(theta) of eq. 30 in kg m^2: the rigid mass matrix on the closures' null space.
 
         J = S^T M S with S the velocity basis of the rigid mechanism, so that
-        the kinetic energy is J theta_dot^2 / 2.
+        the kinetic energy is J theta_dot^2 / 2. ``theta`` in rad, a number
+        or an array (a float or an array of its shape is returned).
         """
         rig = self._rigid()
-        q, _ = rig.assemble(float(theta))
-        s = rig.null_space(q)
-        return float((s.T @ rig.mass_matrix(q) @ s)[0, 0])
+
+        def one(th: float) -> float:
+            q, _ = rig.assemble(th)
+            s = rig.null_space(q)
+            return float((s.T @ rig.mass_matrix(q) @ s)[0, 0])
+
+        return _over_angles(one, theta)
 
     # ------------------------------------------------------------ state, API
     @property

@@ -85,7 +85,7 @@ def test_tabulated_p_omega_matches_pinocchio(rigid, tab):
 def test_tabulated_p_omega_tables_and_broadcasting(rigid, tab):
     # J includes the crank's own inertia: J = S^T M S from Pinocchio
     th = np.array([0.1, 1.3, 2.9, 4.4, 6.0])
-    j = np.array([rigid.effective_inertia(a) for a in th])
+    j = rigid.effective_inertia(th)
     assert np.allclose(tab.tables_at(th)["J"], j, rtol=1e-10, atol=0)
     out = tab(th[:, None], np.array([100.0, 150.0]), 0.0, 2e5, 10.0)
     assert out.shape == (5, 2)

@@ -37,6 +37,14 @@ def test_piston_position_closed_form(plant):
         x = plant.piston_position(theta)
         assert abs(x - cf.piston_position(theta, r, l)) < 1e-13
     assert abs(plant.piston_position(0.0) - (r + l)) < 1e-13
+    # arrays: same shape back, the same values as one angle at a time
+    grid = np.linspace(0, 4 * np.pi, 24).reshape(4, 6)
+    x = plant.piston_position(grid)
+    assert x.shape == (4, 6)
+    assert np.max(np.abs(x - cf.piston_position(grid, r, l))) < 1e-13
+    assert isinstance(plant.piston_position(np.float64(1.0)), float)
+    with pytest.raises(ValueError, match="theta must be finite"):
+        plant.piston_position([0.0, np.nan])
 
 
 def test_effective_inertia_closed_form(plant):
@@ -46,6 +54,10 @@ def test_effective_inertia_closed_form(plant):
     for theta in np.linspace(0, 2 * np.pi, 37):
         j = plant.effective_inertia(theta)
         assert j == pytest.approx(cf.effective_inertia(theta, **kw), rel=1e-12)
+    grid = np.linspace(0, 2 * np.pi, 13)
+    j = plant.effective_inertia(grid)
+    assert j.shape == grid.shape
+    assert np.allclose(j, cf.effective_inertia(grid, **kw), rtol=1e-12, atol=0)
 
 
 def test_crankshaft_inertia_equals_model_bodies(plant):
