@@ -144,7 +144,9 @@ class EngineParameters:
         700 rpm run took over 15 min of CPU at 0 against 65 s at 0.005. The
         elastic part of the encoder signal, and with it the error of P-omega
         on the raw encoder, depends on this choice: at 700 rpm eps_fc was
-        0.58 / 0.74 / 1.03 / 1.48 at 0.02 / 0.01 / 0.005 / 0.0025.
+        0.58 / 0.74 / 1.03 / 1.48 at 0.02 / 0.01 / 0.005 / 0.0025 (last of
+        four cycles of the paper's case 1, which starts from zero elastic
+        deflection, so part of it is start-up ringing still dying away).
     gravity : float
         Gravitational acceleration in m/s^2 along the cylinder axis, positive
         when it pulls the piston from the cylinder head towards the crank
