@@ -141,7 +141,8 @@ class EngineParameters:
         without a torsional damper. The paper's detailed model has no
         structural damping at all (its eq. 5-7), but an undamped plant keeps
         the lumping's artefact modes (up to 1e5 Hz) ringing: a four-cycle
-        700 rpm run took over 15 min of CPU at 0 against 65 s at 0.005. The
+        700 rpm run at 0 had not finished after 14 min of CPU, against 65 s
+        at 0.005. The
         elastic part of the encoder signal, and with it the error of P-omega
         on the raw encoder, depends on this choice: at 700 rpm eps_fc was
         0.58 / 0.74 / 1.03 / 1.48 at 0.02 / 0.01 / 0.005 / 0.0025 (last of
