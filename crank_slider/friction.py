@@ -77,6 +77,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._scalars import as_scalar
 from .errors import ParameterError
 
 __all__ = [
@@ -537,24 +538,6 @@ def _positive_geometry(value: ArrayLike, name: str) -> NDArray[np.float64]:
     return array
 
 
-_SCALAR_TYPES = (float, int, np.floating, np.integer)
-
-
-def _as_scalar(value: object) -> float | None:
-    """`value` as a Python float if it is a real scalar or 0-d array, else None.
-
-    The float is the value ``np.asarray(value, dtype=float)`` would hold.
-    """
-    if isinstance(value, _SCALAR_TYPES) or (
-        type(value) is np.ndarray and value.ndim == 0 and value.dtype.kind in "biuf"
-    ):
-        try:
-            return float(value)  # type: ignore[arg-type]
-        except (TypeError, ValueError, OverflowError):
-            return None
-    return None
-
-
 def _friction_terms(
     p: Any, d: Any, d1: Any, r: Any, th: Any, w: Any, v: Any, pr: Any, xp: Any
 ) -> tuple[Any, Any, Any, Any, Any, Any]:
@@ -675,7 +658,7 @@ def friction_components(
         )
     else:
         args = [
-            _as_scalar(a)
+            as_scalar(a)
             for a in (
                 bore,
                 journal_diameter,

@@ -44,6 +44,8 @@ from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicSpline
 from scipy.optimize import brentq
 
+from ._scalars import as_scalar
+
 __all__ = [
     "CYCLE_DEG",
     "CYCLE_RAD",
@@ -117,21 +119,6 @@ def _as_output(theta: ArrayLike, values: NDArray[np.float64]) -> float | NDArray
     if np.ndim(theta) == 0:
         return float(values)
     return values
-
-
-def _scalar_angle(theta: object) -> float | None:
-    """`theta` as a Python float if it is a real scalar or 0-d array, else None.
-
-    The float is the value ``np.asarray(theta, dtype=float)`` would hold.
-    """
-    if isinstance(theta, (float, int, np.floating, np.integer)) or (
-        type(theta) is np.ndarray and theta.ndim == 0 and theta.dtype.kind in "biuf"
-    ):
-        try:
-            return float(theta)  # type: ignore[arg-type]
-        except (TypeError, ValueError, OverflowError):
-            return None
-    return None
 
 
 def pressure_difference(
@@ -374,7 +361,7 @@ class GasPressureTable:
         float or ndarray, same shape as `theta`
             Absolute pressure in Pa (a float for scalar input).
         """
-        t = theta if type(theta) is float else _scalar_angle(theta)
+        t = theta if type(theta) is float else as_scalar(theta)
         if t is not None:
             value = self._scalar_eval(t, 0)
             if value is not None:
@@ -394,7 +381,7 @@ class GasPressureTable:
         float or ndarray, same shape as `theta`
             dp/dtheta in Pa/rad (a float for scalar input).
         """
-        t = theta if type(theta) is float else _scalar_angle(theta)
+        t = theta if type(theta) is float else as_scalar(theta)
         if t is not None:
             value = self._scalar_eval(t, 1)
             if value is not None:
