@@ -117,6 +117,19 @@ class PlantRecord:
     p_gas: np.ndarray
     sim: object
     wall_time: float
+    # the plant's signals on an output grid, per grid stride: every
+    # run_case on this record (20 %-low, exact nominal, other gains)
+    # evaluates the same ones
+    _signals: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def signals_every(self, stride: int, gas, load: float) -> dict[str, np.ndarray]:
+        """The plant's signals (evaluate_signals) at every ``stride``-th sensor sample."""
+        key = (stride, gas, load)
+        if key not in self._signals:
+            idx = np.arange(0, self.t.size, stride)
+            self._signals[key] = evaluate_signals(self.sim.plant, self.t[idx], self.sim.q[idx],
+                                                  self.sim.v[idx], gas=gas, load=load)
+        return self._signals[key]
 
 
 def simulate_case_plant(case: int, *, params: EngineParameters | None = None,
@@ -192,7 +205,6 @@ def run_case(case: int, *, params: EngineParameters | None = None, cycles: float
     params = record.params
     sim, t_s, p_s = record.sim, record.t, record.p_gas
     y_s = record.y if y_transform is None else np.asarray(y_transform(t_s, record.y))
-    plant = sim.plant
     rigid = CrankSlider(params, elastic=False)
     w0, load = spec["theta_dot0"], spec["load"]
     gas = WiebeDieselPressure.for_engine(params)
@@ -213,7 +225,7 @@ def run_case(case: int, *, params: EngineParameters | None = None, cycles: float
     stride = max(1, round(math.radians(output_step_deg) / w0 * sample_rate))
     idx = np.arange(0, t_s.size, stride)
     t = t_s[idx]
-    full = evaluate_signals(plant, t, sim.q[idx], sim.v[idx], gas=gas, load=load)
+    full = record.signals_every(stride, gas, load)
     s = {k: full[k] for k in ("theta", "theta_dot", "theta_ddot", "q1", "q2", "q3",
                               "q1_dot", "q2_dot", "q3_dot", "y1", "y2", "y3", "y1_dot",
                               "y2_dot", "y3_dot", "y1_ddot", "y2_ddot", "y3_ddot", "p_gas",

@@ -270,3 +270,23 @@ def test_accuracy_table_and_report_rows_on_known_signals():
         row = next(line for line in text.splitlines() if f"| {label} |" in line)
         assert f"{scale * 0.1 / math.sqrt(2) / rms_fa:.4f}" in row
     assert "decoupled kbar" in text and "100 kHz" in text
+
+
+def test_runs_on_one_record_share_its_plant_signals(records, results, exact_nominal):
+    # run_case evaluates the plant's signals on the output grid once per
+    # record: the 20 %-low and exact-nominal runs hold the same arrays, and
+    # they are the plant's own at those samples (evaluated here afresh at
+    # three of them; the same per-sample computation, so to round-off, 1e-12)
+    from crank_slider.gas import WiebeDieselPressure
+
+    for c in (1, 2):
+        r, rec = results[c], records[c]
+        assert r.signals["T_f"] is exact_nominal[c].signals["T_f"]
+        pick = np.array([0, r.t.size // 2, r.t.size - 1])
+        i = np.searchsorted(rec.t, r.t[pick])
+        assert np.array_equal(rec.t[i], r.t[pick])
+        sig = evaluate_signals(rec.sim.plant, rec.t[i], rec.sim.q[i], rec.sim.v[i],
+                               gas=WiebeDieselPressure.for_engine(rec.params),
+                               load=CASES[c]["load"])
+        for k in ("T_f", "theta_dot", "y1_ddot"):
+            assert np.allclose(sig[k], r.signals[k][pick], rtol=1e-12, atol=0), k
