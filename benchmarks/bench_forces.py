@@ -73,31 +73,16 @@ def bench_friction(repeat: int) -> tuple[float, float, float, float]:
         for th, w, v, p in states:
             friction._array_components(params, d, d1, r, th, w, v, p)
 
+    def public(inputs) -> None:
+        for th, w, v, p in inputs:
+            friction_components(params, bore=d, journal_diameter=d1, crank_radius=r, theta=th,
+                                theta_dot=w, piston_velocity=v, pressure=p)
+
     def one_element() -> None:
-        for th, w, v, p in arrays:
-            friction_components(
-                params,
-                bore=d,
-                journal_diameter=d1,
-                crank_radius=r,
-                theta=th,
-                theta_dot=w,
-                piston_velocity=v,
-                pressure=p,
-            )
+        public(arrays)
 
     def new() -> None:
-        for th, w, v, p in states:
-            friction_components(
-                params,
-                bore=d,
-                journal_diameter=d1,
-                crank_radius=r,
-                theta=th,
-                theta_dot=w,
-                piston_velocity=v,
-                pressure=p,
-            )
+        public(states)
 
     dev = 0.0
     for th, w, v, p in states:
