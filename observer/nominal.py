@@ -36,6 +36,8 @@ from scipy.interpolate import CubicSpline
 
 from crank_slider import CrankSlider, EngineParameters
 
+from .kernels import as_float_array, nominal_rhs
+
 __all__ = ["NominalModel", "PeriodicTable"]
 
 TWO_PI = 2.0 * math.pi
@@ -180,6 +182,13 @@ class NominalModel:
         self._b = (1.0, float(self.modal.pin[0]), float(self.modal.pin[1]))
         self._f = (1.0, float(self.modal.flywheel[0]), float(self.modal.flywheel[1]))
         self._dinv = (1.0 / self.i_crank, 1.0 / mu[0], 1.0 / mu[1])
+        self.n_modes = len(self._b) - 1
+        self.n_states = 2 * (self.n_modes + 1)
+        consts = [float(self.n_modes), float(self._js._h), float(self._js.size),
+                  float(self._area), *self._b, *self._f, *map(float, self._dinv),
+                  *map(float, self._k), *map(float, self._c)]
+        self._kp = as_float_array(consts)
+        self._kc = _stacked_coefficients((self._js, self._djs, self._lever, self._grav))
 
     # ------------------------------------------------------------ structure
     @staticmethod
@@ -209,26 +218,18 @@ class NominalModel:
         return x[0] + b[1] * x[1] + b[2] * x[2]
 
     def rhs(self, x, p_gas: float, t_load: float) -> list[float]:
-        """x_r_dot = f(x_r, P_gas, T_load) for one state (6 floats; SI units)."""
-        th, q1, q2, w, w1, w2 = x
-        b0, b1, b2 = self._b
-        phi = th + b1 * q1 + b2 * q2
-        phid = w + b1 * w1 + b2 * w2
-        js = self._js(phi)
-        g_phi = -p_gas * self._area * self._lever(phi) + self._grav(phi)
-        g_phi -= 0.5 * self._djs(phi) * phid * phid
-        f0, f1, f2 = self._f
-        k, c = self._k, self._c
-        q_vec = (g_phi - f0 * t_load,
-                 b1 * g_phi - f1 * t_load - k[0] * q1 - c[0] * w1,
-                 b2 * g_phi - f2 * t_load - k[1] * q2 - c[1] * w2)
-        d0, d1, d2 = self._dinv
-        u0, u1, u2 = d0 * q_vec[0], d1 * q_vec[1], d2 * q_vec[2]
-        db0, db1, db2 = d0 * b0, d1 * b1, d2 * b2
-        bu = b0 * u0 + b1 * u1 + b2 * u2
-        bdb = b0 * db0 + b1 * db1 + b2 * db2
-        coef = js * bu / (1.0 + js * bdb)
-        return [w, w1, w2, u0 - coef * db0, u1 - coef * db1, u2 - coef * db2]
+        """x_r_dot = f(x_r, P_gas, T_load) for one state (2n floats; SI units).
+
+        Evaluated by :func:`observer.kernels.nominal_rhs`, the one definition
+        of eq. 13 that every estimator integrates.
+        """
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.n_states,):
+            raise ValueError(f"x must have {self.n_states} entries (theta, q and rates), "
+                             f"got shape {x.shape}")
+        out = np.empty(self.n_states)
+        nominal_rhs(x, float(p_gas), float(t_load), self._kp, self._kc, out)
+        return out.tolist()
 
     def linearize(self, x0=None, p_gas: float = 0.0, t_load: float = 0.0,
                   eps: float = 1e-7) -> np.ndarray:
@@ -244,18 +245,12 @@ class NominalModel:
                        - np.array(self.rhs(xm, p_gas, t_load))) / (2 * h)
         return a
 
-    def _kernel_data(self) -> tuple[list[float], np.ndarray]:
-        """The constants of :meth:`rhs` for the compiled / unrolled observer
-        (see ``observer.smo``): a flat list (cinv row by row, b, f, k, c,
-        D^-1, piston area, table step, table size) and the tables'
-        coefficients stacked (n, 16): J_s, J_s', lever, gravity."""
-        consts = [float(v) for v in self._cbar_inv.ravel()]
-        consts += list(self._b) + list(self._f)
-        consts += [float(v) for v in self._k] + [float(v) for v in self._c]
-        consts += list(map(float, self._dinv)) + [float(self._area)]
-        consts += [float(self._js._h), float(self._js.size)]
-        coef = _stacked_coefficients((self._js, self._djs, self._lever, self._grav))
-        return consts, coef
+    def kernel_constants(self) -> tuple[np.ndarray, np.ndarray]:
+        """(P, C): the constants and tables of eq. 13 in the layout of
+        :mod:`observer.kernels` (P: m, table step, table size, piston area,
+        b, f, D^-1, k, c; C: (n_tab, 16) cubic coefficients of J_s, J_s',
+        lever and gravity torque per interval)."""
+        return self._kp, self._kc
 
     def tables_at(self, phi: np.ndarray) -> dict[str, np.ndarray]:
         """The tabulated rigid terms at angles phi (for checks)."""

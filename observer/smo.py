@@ -34,17 +34,20 @@ in one compiled loop; without it the same functions run as pure Python.
 from __future__ import annotations
 
 import math
-import types
 import warnings
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.signal import place_poles
 
+from . import kernels as _kernels
+from .kernels import kernel, nominal_rhs
 from .nominal import NominalModel
 
 __all__ = ["Estimator", "SlidingModeObserver", "ObserverGains", "design_gains",
            "numba_available"]
+
+TWO_PI = 2.0 * math.pi
 
 
 class Estimator:
@@ -117,200 +120,117 @@ class Estimator:
 
 
 # ---------------------------------------------------------------- kernels
-# Written over floats so that numba compiles them as they are and CPython
-# runs them without numpy scalars. The order of every floating-point
-# operation is the one of NominalModel.rhs and of the reference derivative
-# below, so both agree to round-off (the only difference: x_m = Cbar^-1 y is
-# summed left to right here, while numpy's 3 x 3 product goes through BLAS).
+# Over arrays and floats, generic in the number of modes, so that numba
+# compiles them as they are (observer.kernels.compiled) and CPython runs them
+# unchanged. The model part is observer.kernels.nominal_rhs, the one
+# definition of eq. 13; the injection's order of operations is the one of
+# the reference derivative below, so both agree to round-off (the only
+# difference: x_m = Cbar^-1 y is summed left to right here, while numpy's
+# product goes through BLAS).
 #
-# P: NominalModel._kernel_data()'s 25 constants, then kbar (6 x 3, row by
-# row), eta, rate_error_bound, boundary_layer, df_max / rate_error_bound.
-# C: (n, 16) spline coefficients of J_s, J_s', lever, gravity per interval.
-
-TWO_PI = 2.0 * math.pi
-_N_CONST = 55
+# G (gains): Cbar^-1 (n x n, row by row), kbar (2n x n, row by row), eta,
+# rate_error_bound, boundary_layer, df_max / rate_error_bound (n each).
+# W (work): (8, 2n) scratch rows: k1..k4, x_trial, y (n used), e (n), x_dot.
 
 
+@kernel(inline=True)
 def _sat(e, phi):
     if phi > 0:
         return max(-1.0, min(1.0, e / phi))
     return 1.0 if e > 0 else -1.0 if e < 0 else 0.0
 
 
-def _observer_rhs(x0, x1, x2, x3, x4, x5, y0, y1, y2, p_gas, t_load, P, C):
-    """Observer right-hand side: (x_hat_dot (6), injection (6)) as a 12-tuple."""
-    (ci00, ci01, ci02, ci10, ci11, ci12, ci20, ci21, ci22,
-     b0, b1, b2, f0, f1, f2, k0, k1, c0, c1, d0, d1, d2, area, h_tab, n_tab,
-     kb00, kb01, kb02, kb10, kb11, kb12, kb20, kb21, kb22,
-     kb30, kb31, kb32, kb40, kb41, kb42, kb50, kb51, kb52,
-     eta0, eta1, eta2, xb0, xb1, xb2, bl0, bl1, bl2, kx0, kx1, kx2) = P
-    e0 = x0 - (ci00 * y0 + ci01 * y1 + ci02 * y2)
-    e1 = x1 - (ci10 * y0 + ci11 * y1 + ci12 * y2)
-    e2 = x2 - (ci20 * y0 + ci21 * y1 + ci22 * y2)
-    # the nominal model, NominalModel.rhs
-    phi = x0 + b1 * x1 + b2 * x2
-    phid = x3 + b1 * x4 + b2 * x5
-    u = (phi % TWO_PI) / h_tab
-    if not u >= 0.0:
-        raise ValueError("the observer's state is not finite (diverged?)")
-    i = int(u)
-    if i >= n_tab:  # phi % 2pi rounding to 2 pi
-        i = int(n_tab) - 1
-    s = (u - i) * h_tab
-    (a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14, a15) = C[i]
-    js = ((a0 * s + a1) * s + a2) * s + a3
-    djs = ((a4 * s + a5) * s + a6) * s + a7
-    lever = ((a8 * s + a9) * s + a10) * s + a11
-    grav = ((a12 * s + a13) * s + a14) * s + a15
-    g_phi = -p_gas * area * lever + grav
-    g_phi -= 0.5 * djs * phid * phid
-    u0 = d0 * (g_phi - f0 * t_load)
-    u1 = d1 * (b1 * g_phi - f1 * t_load - k0 * x1 - c0 * x4)
-    u2 = d2 * (b2 * g_phi - f2 * t_load - k1 * x2 - c1 * x5)
-    db0, db1, db2 = d0 * b0, d1 * b1, d2 * b2
-    bu = b0 * u0 + b1 * u1 + b2 * u2
-    bdb = b0 * db0 + b1 * db1 + b2 * db2
-    coef = js * bu / (1.0 + js * bdb)
-    # injection: Luenberger term and switching terms (eq. 18, 27-28)
-    i0 = kb00 * e0 + kb01 * e1 + kb02 * e2
-    i1 = kb10 * e0 + kb11 * e1 + kb12 * e2
-    i2 = kb20 * e0 + kb21 * e1 + kb22 * e2
-    i3 = kb30 * e0 + kb31 * e1 + kb32 * e2
-    i4 = kb40 * e0 + kb41 * e1 + kb42 * e2
-    i5 = kb50 * e0 + kb51 * e1 + kb52 * e2
-    kii = eta0 + (abs(kb00 * e0) + abs(kb01 * e1) + abs(kb02 * e2)) + xb0
-    sw = _sat(e0, bl0)
-    i0 += kii * sw
-    i3 += kii * kx0 * sw
-    kii = eta1 + (abs(kb10 * e0) + abs(kb11 * e1) + abs(kb12 * e2)) + xb1
-    sw = _sat(e1, bl1)
-    i1 += kii * sw
-    i4 += kii * kx1 * sw
-    kii = eta2 + (abs(kb20 * e0) + abs(kb21 * e1) + abs(kb22 * e2)) + xb2
-    sw = _sat(e2, bl2)
-    i2 += kii * sw
-    i5 += kii * kx2 * sw
-    return (x3 - i0, x4 - i1, x5 - i2, (u0 - coef * db0) - i3, (u1 - coef * db1) - i4,
-            (u2 - coef * db2) - i5, i0, i1, i2, i3, i4, i5)
+@kernel(inline=True)
+def _observer_rhs(x, y, p_gas, t_load, P, C, G, out, inj, e):
+    """Observer right-hand side into out (2n), its injection into inj (2n)."""
+    nominal_rhs(x, p_gas, t_load, P, C, out)
+    n = int(P[0]) + 1
+    nn = 2 * n
+    ok = n * n
+    oe = ok + nn * n
+    for i in range(n):
+        xm = 0.0
+        for j in range(n):
+            xm += G[i * n + j] * y[j]
+        e[i] = x[i] - xm
+    for r in range(nn):
+        acc = 0.0
+        for j in range(n):
+            acc += G[ok + r * n + j] * e[j]
+        inj[r] = acc
+    for i in range(n):
+        sa = 0.0
+        for j in range(n):
+            sa += abs(G[ok + i * n + j] * e[j])
+        kii = (G[oe + i] + sa) + G[oe + n + i]
+        sw = _sat(e[i], G[oe + 2 * n + i])
+        inj[i] += kii * sw
+        inj[n + i] += kii * G[oe + 3 * n + i] * sw
+    for r in range(nn):
+        out[r] = out[r] - inj[r]
 
 
-def _observer_rk4(x, ya, yb, p_gas, t_load, n, h, P, C):
-    """n RK4 sub-steps of h from x with y linear from ya to yb, then the
-    derivative at the end with y = yb: (x (6), x_dot (6), injection (6))."""
-    x0, x1, x2, x3, x4, x5 = x
-    ya0, ya1, ya2 = ya
-    yb0, yb1, yb2 = yb
-    dy0, dy1, dy2 = yb0 - ya0, yb1 - ya1, yb2 - ya2
+@kernel()
+def _observer_rk4(x, ya, yb, p_gas, t_load, nsub, h, P, C, G, W, xdot, inj):
+    """nsub RK4 sub-steps of h from x (in place) with y linear from ya to yb,
+    then the derivative at the end with y = yb into xdot and inj."""
+    n = int(P[0]) + 1
+    nn = 2 * n
+    k1, k2, k3, k4, xt, ym, e = W[0], W[1], W[2], W[3], W[4], W[5], W[6]
     hh = 0.5 * h
     h6 = h / 6.0
-    for k in range(n):
-        fa, fm, fb = k / n, (k + 0.5) / n, (k + 1) / n
-        m0, m1, m2 = ya0 + dy0 * fm, ya1 + dy1 * fm, ya2 + dy2 * fm
-        a0, a1, a2, a3, a4, a5, _, _, _, _, _, _ = _observer_rhs(
-            x0, x1, x2, x3, x4, x5, ya0 + dy0 * fa, ya1 + dy1 * fa, ya2 + dy2 * fa,
-            p_gas, t_load, P, C)
-        b0, b1, b2, b3, b4, b5, _, _, _, _, _, _ = _observer_rhs(
-            x0 + hh * a0, x1 + hh * a1, x2 + hh * a2, x3 + hh * a3, x4 + hh * a4,
-            x5 + hh * a5, m0, m1, m2, p_gas, t_load, P, C)
-        c0, c1, c2, c3, c4, c5, _, _, _, _, _, _ = _observer_rhs(
-            x0 + hh * b0, x1 + hh * b1, x2 + hh * b2, x3 + hh * b3, x4 + hh * b4,
-            x5 + hh * b5, m0, m1, m2, p_gas, t_load, P, C)
-        d0, d1, d2, d3, d4, d5, _, _, _, _, _, _ = _observer_rhs(
-            x0 + h * c0, x1 + h * c1, x2 + h * c2, x3 + h * c3, x4 + h * c4, x5 + h * c5,
-            ya0 + dy0 * fb, ya1 + dy1 * fb, ya2 + dy2 * fb, p_gas, t_load, P, C)
-        x0 = x0 + h6 * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
-        x1 = x1 + h6 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
-        x2 = x2 + h6 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
-        x3 = x3 + h6 * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
-        x4 = x4 + h6 * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
-        x5 = x5 + h6 * (a5 + 2.0 * b5 + 2.0 * c5 + d5)
-    r = _observer_rhs(x0, x1, x2, x3, x4, x5, yb0, yb1, yb2, p_gas, t_load, P, C)
-    return (x0, x1, x2, x3, x4, x5) + r
+    for k in range(nsub):
+        fa, fm, fb = k / nsub, (k + 0.5) / nsub, (k + 1) / nsub
+        for j in range(n):
+            ym[j] = ya[j] + (yb[j] - ya[j]) * fa
+        _observer_rhs(x, ym, p_gas, t_load, P, C, G, k1, inj, e)
+        for j in range(n):
+            ym[j] = ya[j] + (yb[j] - ya[j]) * fm
+        for r in range(nn):
+            xt[r] = x[r] + hh * k1[r]
+        _observer_rhs(xt, ym, p_gas, t_load, P, C, G, k2, inj, e)
+        for r in range(nn):
+            xt[r] = x[r] + hh * k2[r]
+        _observer_rhs(xt, ym, p_gas, t_load, P, C, G, k3, inj, e)
+        for j in range(n):
+            ym[j] = ya[j] + (yb[j] - ya[j]) * fb
+        for r in range(nn):
+            xt[r] = x[r] + h * k3[r]
+        _observer_rhs(xt, ym, p_gas, t_load, P, C, G, k4, inj, e)
+        for r in range(nn):
+            x[r] = x[r] + h6 * (k1[r] + 2.0 * k2[r] + 2.0 * k3[r] + k4[r])
+    _observer_rhs(x, yb, p_gas, t_load, P, C, G, xdot, inj, e)
 
 
-def _observer_step_into(x, ya, yb, p_gas, t_load, n, h, P, C, out):
-    """_observer_rk4 into out (18,) (compiled use); False, out untouched, if
-    yb, p_gas or t_load is not finite."""
-    if not (math.isfinite(yb[0]) and math.isfinite(yb[1]) and math.isfinite(yb[2])
-            and math.isfinite(p_gas) and math.isfinite(t_load)):
-        return False
-    r = _observer_rk4(x, ya, yb, p_gas, t_load, n, h, P, C)
-    for j in range(18):
-        out[j] = r[j]
-    return True
-
-
-def _observer_step_into_py(x, ya, yb, p_gas, t_load, n, h, P, C, out):
-    """_observer_step_into over Python floats (P a tuple, C a list of tuples)."""
-    yb = yb.tolist()
-    if not (all(map(math.isfinite, yb)) and math.isfinite(p_gas) and math.isfinite(t_load)):
-        return False
-    out[:] = _observer_rk4(x.tolist(), ya.tolist(), yb, p_gas, t_load, n, h, P, C)
-    return True
-
-
-def _observer_run(x, t, y, pg, tl, t_cur, y_prev, started, max_substep, P, C, xs, xd, inj):
-    """Estimator.run's loop over samples (compiled use): x (6,) is advanced in
-    place, xs / xd / inj filled; returns the last sample's time."""
+@kernel()
+def _observer_run(x, t, y, pg, tl, t_cur, y_prev, started, max_substep, P, C, G, W, xs, xd,
+                  inj):
+    """Estimator.run's loop over samples: x (2n,) advanced in place, xs / xd
+    (rows per sample) and inj filled; returns the last sample's time."""
     for k in range(t.size):
-        yk = y[k]
         if started:
             dt = t[k] - t_cur
-            n = max(1, math.ceil(dt / max_substep))
-            r = _observer_rk4(x, y_prev, yk, pg[k], tl[k], n, dt / n, P, C)
-            for j in range(6):
-                x[j] = r[j]
-                xd[k, j] = r[6 + j]
-                inj[j] = r[12 + j]
+            nsub = max(1, math.ceil(dt / max_substep))
+            _observer_rk4(x, y_prev, y[k], pg[k], tl[k], nsub, dt / nsub, P, C, G, W, xd[k],
+                          inj)
         else:
-            r = _observer_rhs(x[0], x[1], x[2], x[3], x[4], x[5], yk[0], yk[1], yk[2],
-                              pg[k], tl[k], P, C)
-            for j in range(6):
-                xd[k, j] = r[j]
-                inj[j] = r[6 + j]
+            _observer_rhs(x, y[k], pg[k], tl[k], P, C, G, xd[k], inj, W[6])
             started = True
-        for j in range(6):
+        for j in range(x.size):
             xs[k, j] = x[j]
         t_cur = t[k]
-        y_prev = yk
+        y_prev = y[k]
     return t_cur
-
-
-# compiled in this order; the right-hand side inlined into the RK4 stages
-# (numba IR inlining: ~40 % faster per evaluation, the same operations)
-_KERNEL_NAMES = ("_sat", "_observer_rhs", "_observer_rk4", "_observer_step_into",
-                 "_observer_run")
-_KERNEL_INLINE = ("_sat", "_observer_rhs")
-_NUMBA_KERNELS: dict | None = None
-_NUMBA_ERROR: str | None = None
 
 
 def numba_available() -> bool:
     """Whether the compiled observer kernels can be used (numba importable)."""
-    return _numba_kernels() is not None
+    return _kernels.numba_available()
 
 
 def _numba_kernels() -> dict | None:
     """The kernels compiled by numba (lazily; cached on disk), or None."""
-    global _NUMBA_KERNELS, _NUMBA_ERROR
-    if _NUMBA_KERNELS is None and _NUMBA_ERROR is None:
-        try:
-            import numba
-        except ImportError as exc:  # the project does not depend on numba
-            _NUMBA_ERROR = str(exc)
-            return None
-        # copies of the functions whose globals name the compiled versions,
-        # so that they call each other compiled
-        scope = dict(globals())
-        out = {}
-        for name in _KERNEL_NAMES:
-            f = globals()[name]
-            g = types.FunctionType(f.__code__, scope, name, f.__defaults__)
-            g.__module__, g.__qualname__, g.__doc__ = f.__module__, f.__qualname__, f.__doc__
-            opts = {"inline": "always"} if name in _KERNEL_INLINE else {}
-            out[name] = scope[name] = numba.njit(cache=True, nogil=True, **opts)(g)
-        _NUMBA_KERNELS = out
-    return _NUMBA_KERNELS
+    return _kernels.compiled()
 
 
 @dataclass(frozen=True)
@@ -472,17 +392,13 @@ class SlidingModeObserver(Estimator):
         self.max_substep = 0.5 / fastest if max_substep is None else float(max_substep)
         self._kbar = [list(map(float, row)) for row in gains.kbar]
         self._kx = np.array(gains.df_max / gains.rate_error_bound)
-        self.injection = np.zeros(6)
-        consts, coef = model._kernel_data()
-        consts = consts + [v for row in self._kbar for v in row]
-        for arr in (gains.eta, gains.rate_error_bound, gains.boundary_layer, self._kx):
-            consts += [float(v) for v in arr]
-        if len(consts) != _N_CONST or coef.shape[1] != 16:
-            raise RuntimeError("observer kernel constants out of layout")
-        self._p_py = tuple(consts)
-        self._c_py = [tuple(row) for row in coef.tolist()]
-        self._p_nb = np.array(consts)
-        self._c_nb = np.ascontiguousarray(coef, dtype=float)
+        n = model.n_modes + 1
+        self.injection = np.zeros(2 * n)
+        self._kp, self._kc = model.kernel_constants()
+        self._g = np.ascontiguousarray(np.concatenate([
+            model._cbar_inv.ravel(), np.asarray(gains.kbar, dtype=float).ravel(), gains.eta,
+            gains.rate_error_bound, gains.boundary_layer, self._kx]), dtype=float)
+        self._w = np.zeros((8, 2 * n))
         # a subclass with its own _derivative or _step_impl keeps the generic path
         cls = type(self)
         self._own_derivative = cls._derivative is not SlidingModeObserver._derivative
@@ -497,17 +413,15 @@ class SlidingModeObserver(Estimator):
     def backend(self, value: str) -> None:
         if value not in self.BACKENDS:
             raise ValueError(f"backend must be one of {self.BACKENDS}, got {value!r}")
-        self._nb = None
+        self._k = None
         if value == "numba":
             kernels = _numba_kernels()
             if kernels is None:
-                raise RuntimeError(f"backend 'numba' needs numba: {_NUMBA_ERROR}")
-            self._nb = kernels
-            self._kfun, self._kp, self._kc = kernels["_observer_step_into"], self._p_nb, self._c_nb
+                raise RuntimeError(f"backend 'numba' needs numba: {_kernels.numba_error()}")
+            self._k = kernels
         elif value == "python":
-            self._kfun, self._kp, self._kc = _observer_step_into_py, self._p_py, self._c_py
-        else:
-            self._kfun = self._kp = self._kc = None
+            self._k = {"_observer_rhs": _observer_rhs, "_observer_rk4": _observer_rk4,
+                       "_observer_run": _observer_run}
         self._backend = value
         self._fast = value != "reference" and not self._generic
 
@@ -515,36 +429,29 @@ class SlidingModeObserver(Estimator):
     def step(self, t: float, y, p_gas: float, t_load: float) -> np.ndarray:
         if not self._fast:
             return super().step(t, y, p_gas, t_load)
-        # Estimator.step with the kernel inlined: the same checks (the
-        # finiteness ones made by the kernel before it computes), the same state
+        # Estimator.step's checks and bookkeeping around the kernel
         y = np.asarray(y, dtype=float)
-        if y.shape != (3,):
-            self._check_inputs(y, p_gas, t_load)
-        out = np.empty(18)
+        self._check_inputs(y, p_gas, t_load)
+        xdot = np.empty(self.x.size)
         if self._y_prev is None:
-            if not self._kfun(self.x, y, y, float(p_gas), float(t_load), 0, 0.0, self._kp,
-                              self._kc, out):
-                self._check_inputs(y, p_gas, t_load)
-                raise ValueError("y, p_gas and t_load must be finite")  # pragma: no cover
-            self._y_prev = y
+            self._k["_observer_rhs"](self.x, y, float(p_gas), float(t_load), self._kp,
+                                     self._kc, self._g, xdot, self.injection, self._w[6])
             self.t = float(t)
         else:
             if not t > self.t:
-                self._check_inputs(y, p_gas, t_load)
                 raise ValueError(f"samples must come in increasing time: t = {t!r} after "
                                  f"{self.t!r}")
             t1 = float(t)
             dt = t1 - self.t
-            n = max(1, math.ceil(dt / self.max_substep))
-            if not self._kfun(self.x, self._y_prev, y, float(p_gas), float(t_load), n, dt / n,
-                              self._kp, self._kc, out):
-                self._check_inputs(y, p_gas, t_load)
-                raise ValueError("y, p_gas and t_load must be finite")  # pragma: no cover
-            self.x = out[:6]
+            nsub = max(1, math.ceil(dt / self.max_substep))
+            x = self.x.copy()
+            self._k["_observer_rk4"](x, self._y_prev, y, float(p_gas), float(t_load), nsub,
+                                     dt / nsub, self._kp, self._kc, self._g, self._w, xdot,
+                                     self.injection)
+            self.x = x
             self.t = t1
-            self._y_prev = y
-        self.xdot = out[6:12]
-        self.injection = out[12:]
+        self._y_prev = y
+        self.xdot = xdot
         return self.x.copy()
 
     def _check_inputs(self, y, p_gas, t_load) -> None:
@@ -559,23 +466,23 @@ class SlidingModeObserver(Estimator):
         if self._backend == "reference":
             return self._derivative_reference(x, y, p_gas, t_load)
         y = np.asarray(y, dtype=float)
-        out = np.empty(18)
-        self._kfun(np.asarray(x, dtype=float), y, y, float(p_gas), float(t_load), 0, 0.0,
-                   self._kp, self._kc, out)
-        self.injection = out[12:]
-        return out[6:12]
+        out = np.empty(self.x.size)
+        self.injection = np.empty(self.x.size)
+        self._k["_observer_rhs"](np.asarray(x, dtype=float), y, float(p_gas), float(t_load),
+                                 self._kp, self._kc, self._g, out, self.injection, self._w[6])
+        return out
 
     def _step_impl(self, t0, t1, y0, y1, p_gas, t_load):
         if self._backend == "reference" or self._own_derivative:
             return self._step_impl_reference(t0, t1, y0, y1, p_gas, t_load)
         dt = t1 - t0
-        n = max(1, math.ceil(dt / self.max_substep))
-        out = np.empty(18)
-        self._kfun(self.x, y0, y1, float(p_gas), float(t_load), n, dt / n, self._kp, self._kc,
-                   out)
-        self.x = out[:6]
-        self.injection = out[12:]
-        return out[6:12]
+        nsub = max(1, math.ceil(dt / self.max_substep))
+        x = self.x.copy()
+        xdot = np.empty(x.size)
+        self._k["_observer_rk4"](x, y0, y1, float(p_gas), float(t_load), nsub, dt / nsub,
+                                 self._kp, self._kc, self._g, self._w, xdot, self.injection)
+        self.x = x
+        return xdot
 
     def run(self, t, y, p_gas, t_load, *, progress: bool = False):
         """Run over a record: t (n,), y (n, 3), p_gas and t_load (n,) or scalars.
@@ -597,13 +504,13 @@ class SlidingModeObserver(Estimator):
               and self.max_substep > 0)
         if not ok:  # the sample-by-sample loop raises where the first bad sample is
             return super().run(t, y, p_gas, t_load, progress=progress)
-        xs = np.zeros((t.size, 6))
-        xd = np.zeros((t.size, 6))
+        ns = self.x.size
+        xs = np.zeros((t.size, ns))
+        xd = np.zeros((t.size, ns))
         x = self.x.copy()
-        inj = np.zeros(6)
         y_prev = self._y_prev if started else y[0]
         t_cur = self.t
-        loop = self._nb["_observer_run"]
+        loop = self._k["_observer_run"]
         chunk = t.size if not progress else 2000
         bar = None
         if progress:
@@ -612,9 +519,10 @@ class SlidingModeObserver(Estimator):
             bar = tqdm(total=t.size, desc="observer", leave=False, mininterval=0.5)
         for a in range(0, t.size, chunk):
             b = min(a + chunk, t.size)
-            t_cur = loop(x, t[a:b], y[a:b], np.ascontiguousarray(pg[a:b]),
-                         np.ascontiguousarray(tl[a:b]), t_cur, y_prev, started,
-                         self.max_substep, self._p_nb, self._c_nb, xs[a:b], xd[a:b], inj)
+            t_cur = loop(x, t[a:b], np.ascontiguousarray(y[a:b]), np.ascontiguousarray(pg[a:b]),
+                         np.ascontiguousarray(tl[a:b]), t_cur, np.ascontiguousarray(y_prev),
+                         started, self.max_substep, self._kp, self._kc, self._g, self._w,
+                         xs[a:b], xd[a:b], self.injection)
             started = True
             y_prev = y[b - 1]
             if bar is not None:
@@ -623,7 +531,6 @@ class SlidingModeObserver(Estimator):
             bar.close()
         self.x = x
         self.xdot = xd[-1].copy()
-        self.injection = inj
         self.t = float(t_cur)
         self._y_prev = y[-1]
         return xs, xd

@@ -281,8 +281,10 @@ def test_fast_step_checks_like_the_reference(nominal, gains, backend):
 
 
 def test_without_numba_falls_back_to_python(nominal, gains, monkeypatch):
-    monkeypatch.setattr(smo, "_NUMBA_KERNELS", None)
-    monkeypatch.setattr(smo, "_NUMBA_ERROR", "No module named 'numba'")
+    import observer.kernels as kernels
+
+    monkeypatch.setattr(kernels, "_COMPILED", None)
+    monkeypatch.setattr(kernels, "_ERROR", "No module named 'numba'")
     assert not smo.numba_available()
     obs = SlidingModeObserver(nominal, gains, X0)
     assert obs.backend == "python"
