@@ -1,0 +1,529 @@
+"""Friction from a bench record, without the truth: ``estimate(record, params, method=...)``.
+
+What a user runs on their own files. The record (:class:`crank_slider.records.
+BenchRecord`, or anything with its fields) brings the measured signals: time,
+the encoder angles y1 (and y2), the twist y3, the absolute cylinder pressure,
+and the load torque. The engine file (:class:`crank_slider.EngineParameters`)
+brings geometry, masses, inertias and stiffnesses - never its friction model
+(friction is what is estimated) and never a built-in gas trace (the record's
+pressure is used). Each method gives the rigid motion (theta, theta_dot,
+theta_ddot) at every row; the P-omega method (eq. 30, on the engine's own
+rigid model, :class:`observer.p_omega.TabulatedPOmega`) turns it into T_fe.
+
+Methods (``METHODS``; each says which channels it needs):
+
+``kalman`` (default)
+    Continuous-discrete Kalman-type observer with unknown-acceleration
+    states (:class:`observer.sampled.KalmanObserver`); needs y1, y2, y3.
+``smo``
+    The paper's sliding-mode observer made sample-aware
+    (:class:`observer.sampled.SampledSlidingModeObserver`); needs y1, y2, y3.
+``smo-continuous``
+    The paper's observer as first built (:class:`observer.smo.
+    SlidingModeObserver`, measurements interpolated between samples): kept
+    as a baseline; it needs about 0.1 deg per sample or finer.
+``raw``
+    P-omega on the gear-end encoder y1, derivatives by finite differences
+    (the T_fc of the paper); needs y1 only.
+``modal``
+    P-omega on theta_m of x_m = Cbar^-1 y (eq. 15), the same finite
+    differences; needs y1, y2, y3.
+
+Cycles are delimited at theta = k 720 deg of the estimated angle (0 at
+gas-exchange TDC, as the record's y1); partial cycles are dropped. Per cycle:
+the mean friction torque over crank angle, (1 / 4 pi) integral T_f dtheta,
+and FMEP = -4 pi mean(T_f) / V_d (positive while friction takes work).
+
+Units: s, rad, rad/s, rad/s^2, Pa inside; N m for torques; bar for FMEP.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+
+from crank_slider import CrankSlider, EngineParameters
+
+from .nominal import NominalModel
+from .p_omega import TabulatedPOmega
+
+__all__ = ["estimate", "EstimateResult", "EstimationError", "EstimationWarning", "METHODS",
+           "DEFAULT_METHOD", "cycle_table", "finite_difference_derivatives"]
+
+FOUR_PI = 4.0 * math.pi
+DEFAULT_METHOD = "kalman"
+
+
+class EstimationError(RuntimeError):
+    """The estimate went physically wrong (divergence): no number is returned."""
+
+
+class EstimationWarning(UserWarning):
+    """The estimate is suspect (see the result's diagnostics)."""
+
+
+# ------------------------------------------------------------ engine context
+@lru_cache(maxsize=8)
+def _nominal(params: EngineParameters, factor: float) -> NominalModel:
+    return NominalModel(params, factor=factor)
+
+
+@lru_cache(maxsize=8)
+def _p_omega(params: EngineParameters) -> TabulatedPOmega:
+    return TabulatedPOmega(CrankSlider(params, elastic=False))
+
+
+@dataclass
+class _Context:
+    """What every method is given: the record's signals in SI units, the engine."""
+
+    t: np.ndarray
+    y: dict[str, np.ndarray]  # "y1", and "y2", "y3" where recorded (rad)
+    p_gas: np.ndarray  # Pa across the piston (record's absolute pressure - crankcase)
+    t_load: np.ndarray  # N m
+    params: EngineParameters
+    nominal_factor: float
+    progress: bool = False
+
+    @property
+    def nominal(self) -> NominalModel:
+        return _nominal(self.params, self.nominal_factor)
+
+    @property
+    def mean_speed(self) -> float:
+        y1 = self.y["y1"]
+        return float((y1[-1] - y1[0]) / (self.t[-1] - self.t[0]))
+
+    def y_matrix(self) -> np.ndarray:
+        return np.column_stack([self.y["y1"], self.y["y2"], self.y["y3"]])
+
+    def initial_state(self, z0: np.ndarray) -> np.ndarray:
+        """Positions from the first measured states, theta_dot from the first
+        two encoder samples, modal rates zero."""
+        n = z0.size
+        x0 = np.zeros(2 * n)
+        x0[:n] = z0
+        t, y1 = self.t, self.y["y1"]
+        x0[n] = (y1[1] - y1[0]) / (t[1] - t[0])
+        return x0
+
+
+@dataclass
+class _MethodOutput:
+    theta: np.ndarray
+    theta_dot: np.ndarray
+    theta_ddot: np.ndarray
+    q: np.ndarray | None
+    diagnostics: dict
+    settings: dict
+
+
+# ------------------------------------------------------------ methods
+def finite_difference_derivatives(t, x) -> tuple[np.ndarray, np.ndarray]:
+    """(x_dot, x_ddot) by three-point differences on a non-uniform grid
+    (second order inside; the end rows take their neighbour's stencil)."""
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(x, dtype=float)
+    if t.size < 3:
+        raise ValueError("finite differences need at least 3 samples")
+    h1 = t[1:-1] - t[:-2]
+    h2 = t[2:] - t[1:-1]
+    xm, x0, xp = x[:-2], x[1:-1], x[2:]
+    d1 = (-h2 / (h1 * (h1 + h2)) * xm + (h2 - h1) / (h1 * h2) * x0
+          + h1 / (h2 * (h1 + h2)) * xp)
+    d2 = 2.0 * (xm / (h1 * (h1 + h2)) - x0 / (h1 * h2) + xp / (h2 * (h1 + h2)))
+    xd = np.empty_like(x)
+    xdd = np.empty_like(x)
+    xd[1:-1], xdd[1:-1] = d1, d2
+    # ends: the neighbouring stencil's polynomial evaluated at the end point
+    xd[0] = d1[0] - d2[0] * h1[0]
+    xd[-1] = d1[-1] + d2[-1] * h2[-1]
+    xdd[0], xdd[-1] = d2[0], d2[-1]
+    return xd, xdd
+
+
+def _method_raw(ctx: _Context) -> _MethodOutput:
+    th = ctx.y["y1"]
+    thd, thdd = finite_difference_derivatives(ctx.t, th)
+    return _MethodOutput(th.copy(), thd, thdd, None, {}, {"derivatives": "3-point"})
+
+
+def _method_modal(ctx: _Context) -> _MethodOutput:
+    nom = ctx.nominal
+    z = nom.measured_states(ctx.y_matrix())
+    thd, thdd = finite_difference_derivatives(ctx.t, z[:, 0])
+    return _MethodOutput(z[:, 0].copy(), thd, thdd, z[:, 1:].copy(), {},
+                         {"derivatives": "3-point", "nominal_modes": list(nom.modal.index)})
+
+
+# the jerk intensity of theta's unknown acceleration at 1432 rpm, rad^2/s^5,
+# scaled with the mean speed cubed (the friction and the model's errors
+# change over crank angle, so their rate over time grows with speed)
+KALMAN_ACCEL_NOISE = 1.0e6
+KALMAN_REFERENCE_SPEED = 150.0  # rad/s
+KALMAN_MODAL_ACCEL_NOISE = 1.0e12
+
+
+def _sampled_run(ctx: _Context, design, *, name: str, meas_noise="auto",
+                 max_substep: float = 25e-6, **design_options) -> _MethodOutput:
+    from . import sampled as S
+
+    nom = ctx.nominal
+    t, y = ctx.t, ctx.y_matrix()
+    grid = S.interval_grid(np.diff(t))
+    z0 = nom.measured_states(y[0])
+    x0 = ctx.initial_state(z0)
+    cls = S.KalmanObserver if name == "kalman" else S.SampledSlidingModeObserver
+    noise_info: dict[str, Any] = {}
+    if name == "kalman" and isinstance(meas_noise, str):
+        if meas_noise != "auto":
+            raise ValueError(f"meas_noise must be 'auto' or rad (1 or 3 numbers), got "
+                             f"{meas_noise!r}")
+        # first pass with the floor noise, then the noise its innovations imply
+        g = design(nom, grid, meas_noise=S.MEAS_NOISE_FLOOR, **design_options)
+        r = cls(nom, g, x0, max_substep=max_substep).run(t, y, ctx.p_gas, ctx.t_load)
+        k0 = max(10, t.size // 20)
+        sig = S.noise_from_innovations(nom, g, float(np.median(np.diff(t))), r.innovation[k0:])
+        noise_info = {"meas_noise_estimated": sig.tolist()}
+        meas_noise = sig
+    if name == "kalman":
+        design_options["meas_noise"] = meas_noise
+    g = design(nom, grid, **design_options)
+    est = cls(nom, g, x0, max_substep=max_substep)
+    r = est.run(t, y, ctx.p_gas, ctx.t_load)
+    n = nom.n_modes + 1
+    k0 = max(10, t.size // 20)
+    innov = r.innovation[k0:]
+    diag = {"innovation_rms": np.sqrt(np.mean(innov**2, axis=0)).tolist(),
+            "innovation_max": np.max(np.abs(innov), axis=0).tolist(), **noise_info}
+    if name == "smo":
+        diag["boundary_layer_outside"] = float(np.mean(r.saturated[k0:]))
+    settings = {**g.design, "max_substep": max_substep, "gain_table_intervals": grid.size,
+                "nominal_modes": list(nom.modal.index)}
+    settings.pop("method", None)
+    return _MethodOutput(r.x[:, 0].copy(), r.x[:, n].copy(), r.acceleration[:, 0].copy(),
+                         r.x[:, 1:n].copy(), diag, settings)
+
+
+def _method_kalman(ctx: _Context, *, accel_noise: float | None = None,
+                   modal_accel_noise: float = KALMAN_MODAL_ACCEL_NOISE, meas_noise="auto",
+                   max_substep: float = 25e-6) -> _MethodOutput:
+    from .sampled import design_kalman
+
+    if accel_noise is None:
+        accel_noise = KALMAN_ACCEL_NOISE * (abs(ctx.mean_speed) / KALMAN_REFERENCE_SPEED) ** 3
+    n = ctx.nominal.n_modes + 1
+    q = [float(accel_noise)] + [float(modal_accel_noise)] * (n - 1)
+    return _sampled_run(ctx, design_kalman, name="kalman", meas_noise=meas_noise,
+                        max_substep=max_substep, accel_noise=q)
+
+
+def _method_smo(ctx: _Context, *, max_substep: float = 25e-6, **options) -> _MethodOutput:
+    from .sampled import design_sampled_smo
+
+    return _sampled_run(ctx, design_sampled_smo, name="smo", max_substep=max_substep,
+                        **options)
+
+
+def _method_smo_continuous(ctx: _Context, **gain_options) -> _MethodOutput:
+    from .smo import SlidingModeObserver, design_gains
+
+    nom = ctx.nominal
+    y = ctx.y_matrix()
+    gains = design_gains(nom, **gain_options)
+    x0 = ctx.initial_state(nom.measured_states(y[0]))
+    obs = SlidingModeObserver(nom, gains, x0, t0=ctx.t[0])
+    xe, xed = obs.run(ctx.t, y, ctx.p_gas, ctx.t_load, progress=ctx.progress)
+    n = nom.n_modes + 1
+    z = nom.measured_states(y)
+    k0 = max(10, ctx.t.size // 20)
+    innov = (z - xe[:, :n])[k0:]
+    diag = {"innovation_rms": np.sqrt(np.mean(innov**2, axis=0)).tolist(),
+            "innovation_max": np.max(np.abs(innov), axis=0).tolist()}
+    settings = {"poles": gains.poles.tolist(), "placement": gains.placement,
+                "linearized_at": gains.linearized_at, "nominal_modes": list(nom.modal.index)}
+    return _MethodOutput(xe[:, 0].copy(), xe[:, n].copy(), xed[:, n].copy(),
+                         xe[:, 1:n].copy(), diag, settings)
+
+
+@dataclass(frozen=True)
+class _Method:
+    function: Any
+    needs: tuple[str, ...]
+    summary: str
+
+
+METHODS: dict[str, _Method] = {
+    "kalman": _Method(_method_kalman, ("y1", "y2", "y3"),
+                      "continuous-discrete Kalman observer with unknown accelerations"),
+    "smo": _Method(_method_smo, ("y1", "y2", "y3"),
+                   "the paper's sliding-mode observer, sample-aware"),
+    "smo-continuous": _Method(_method_smo_continuous, ("y1", "y2", "y3"),
+                              "the paper's observer, measurements interpolated (baseline)"),
+    "raw": _Method(_method_raw, ("y1",), "P-omega on y1, finite differences (T_fc)"),
+    "modal": _Method(_method_modal, ("y1", "y2", "y3"),
+                     "P-omega on Cbar^-1 y, finite differences"),
+}
+
+
+# ------------------------------------------------------------ cycles
+def cycle_table(theta, t, torque, displacement: float) -> dict[str, np.ndarray]:
+    """Complete engine cycles of a run: theta in [4 pi k, 4 pi (k + 1)].
+
+    Returns arrays ``cycle`` (k), ``t_start``, ``t_end`` (s), ``T_f_mean``
+    (N m, the mean over crank angle) and ``fmep`` (bar, -4 pi mean / V_d).
+    theta must increase (the engine turning forward).
+    """
+    theta = np.asarray(theta, dtype=float)
+    t = np.asarray(t, dtype=float)
+    torque = np.asarray(torque, dtype=float)
+    out = {k: [] for k in ("cycle", "t_start", "t_end", "T_f_mean", "fmep")}
+    if theta.size >= 2 and np.all(np.diff(theta) > 0):
+        k_first = math.ceil(theta[0] / FOUR_PI - 1e-12)
+        k_last = math.floor(theta[-1] / FOUR_PI + 1e-12) - 1
+        for k in range(k_first, k_last + 1):
+            a, b = FOUR_PI * k, FOUR_PI * (k + 1)
+            inside = (theta > a) & (theta < b)
+            th = np.concatenate([[a], theta[inside], [b]])
+            tq = np.concatenate([[np.interp(a, theta, torque)], torque[inside],
+                                 [np.interp(b, theta, torque)]])
+            mean = float(np.trapezoid(tq, th) / FOUR_PI)
+            out["cycle"].append(k)
+            out["t_start"].append(float(np.interp(a, theta, t)))
+            out["t_end"].append(float(np.interp(b, theta, t)))
+            out["T_f_mean"].append(mean)
+            out["fmep"].append(-FOUR_PI * mean / displacement / 1e5)
+    return {k: np.asarray(v, dtype=int if k == "cycle" else float) for k, v in out.items()}
+
+
+# ------------------------------------------------------------ result
+@dataclass
+class EstimateResult:
+    """Friction estimated from a bench record (rows = the record's rows).
+
+    Attributes
+    ----------
+    t : (N,) s.
+    theta, theta_dot, theta_ddot : (N,) rad, rad/s, rad/s^2: the rigid
+        motion the method estimated.
+    T_fe : (N,) N m, the P-omega friction torque (negative while friction
+        resists forward rotation).
+    q : (N, m) or None, rad: modal estimates where the method has them.
+    cycles : dict of arrays, :func:`cycle_table` of T_fe.
+    fmep_mean, fmep_stderr : bar, over the complete cycles (stderr NaN
+        with fewer than two).
+    T_f_mean, T_f_mean_stderr : N m, likewise.
+    diagnostics : innovation RMS and maximum per channel (rad), estimated
+        measurement noise, time outside the boundary layer (smo), speed
+        mismatch, ``diverged`` and ``warnings``.
+    settings : every setting that made the result (method, its options,
+        nominal factor, engine parameters, record source).
+    """
+
+    t: np.ndarray
+    theta: np.ndarray
+    theta_dot: np.ndarray
+    theta_ddot: np.ndarray
+    T_fe: np.ndarray
+    q: np.ndarray | None
+    cycles: dict
+    diagnostics: dict
+    settings: dict
+    method: str = DEFAULT_METHOD
+    wall_time: float = 0.0
+    fmep_mean: float = field(init=False)
+    fmep_stderr: float = field(init=False)
+    T_f_mean: float = field(init=False)
+    T_f_mean_stderr: float = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.fmep_mean, self.fmep_stderr = _mean_stderr(self.cycles["fmep"])
+        self.T_f_mean, self.T_f_mean_stderr = _mean_stderr(self.cycles["T_f_mean"])
+
+    def __len__(self) -> int:
+        return self.t.size
+
+    def last_cycle(self) -> np.ndarray:
+        """Boolean mask of the rows of the last complete cycle (empty if none)."""
+        if self.cycles["cycle"].size == 0:
+            return np.zeros(self.t.size, dtype=bool)
+        k = int(self.cycles["cycle"][-1])
+        return (self.theta >= FOUR_PI * k) & (self.theta <= FOUR_PI * (k + 1))
+
+    def to_pandas(self):
+        """Rows as a DataFrame (plain names, SI units, t as the index)."""
+        import pandas as pd
+
+        cols = {"theta": self.theta, "theta_dot": self.theta_dot,
+                "theta_ddot": self.theta_ddot, "T_fe": self.T_fe}
+        if self.q is not None:
+            for j in range(self.q.shape[1]):
+                cols[f"q{j + 1}"] = self.q[:, j]
+        return pd.DataFrame(cols, index=pd.Index(self.t, name="t"))
+
+    def cycles_to_pandas(self):
+        import pandas as pd
+
+        return pd.DataFrame(self.cycles)
+
+
+def _mean_stderr(v) -> tuple[float, float]:
+    v = np.asarray(v, dtype=float)
+    if v.size == 0:
+        return float("nan"), float("nan")
+    se = float(np.std(v, ddof=1) / math.sqrt(v.size)) if v.size > 1 else float("nan")
+    return float(np.mean(v)), se
+
+
+# ------------------------------------------------------------ estimate
+def _record_arrays(record, load):
+    t = np.asarray(record.t, dtype=float)
+    y = {"y1": np.asarray(record.y1, dtype=float)}
+    for name in ("y2", "y3"):
+        v = getattr(record, name, None)
+        if v is not None:
+            y[name] = np.asarray(v, dtype=float)
+    t_load = getattr(record, "t_load", None)
+    if t_load is None:
+        if load is None:
+            raise ValueError("the record has no T_load column: give load= (N m, positive "
+                             "resisting rotation)")
+        if not (isinstance(load, (int, float)) and math.isfinite(load)):
+            raise ValueError(f"load must be a finite number of N m, got {load!r}")
+        t_load = np.full(t.size, float(load))
+    else:
+        t_load = np.asarray(t_load, dtype=float)
+        if load is not None:
+            raise ValueError("the record has a T_load column: leave load= unset")
+    return t, y, np.asarray(record.p_cyl, dtype=float), t_load
+
+
+def _check_health(res_theta, res_theta_dot, ctx: _Context, diag: dict) -> list[str]:
+    """Divergence checks against the record itself (never the truth)."""
+    problems = []
+    finite = bool(np.all(np.isfinite(res_theta)) and np.all(np.isfinite(res_theta_dot)))
+    if not finite:
+        problems.append("the estimate is not finite")
+        return problems
+    # the estimated angle must follow the encoder: its mean speed over each
+    # tenth of the record within 2 % of the encoder's own
+    t, y1 = ctx.t, ctx.y["y1"]
+    edges = np.linspace(0, t.size - 1, 11).astype(int)
+    worst = 0.0
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        if b - a < 2:
+            continue
+        w_enc = (y1[b] - y1[a]) / (t[b] - t[a])
+        w_est = (res_theta[b] - res_theta[a]) / (t[b] - t[a])
+        worst = max(worst, abs(w_est - w_enc) / max(abs(w_enc), 1e-9))
+    diag["speed_mismatch"] = worst
+    if worst > 0.02:
+        problems.append(f"the estimated crank angle departs from the encoder's "
+                        f"(speed mismatch {100 * worst:.1f} % over a tenth of the record)")
+    if np.any(res_theta_dot <= 0):
+        k = int(np.argmax(res_theta_dot <= 0))
+        problems.append(f"the estimated crank speed reaches {res_theta_dot[k]:.3g} rad/s at "
+                        f"t = {t[k]:.6g} s (row {k + 2} of the file)")
+    return problems
+
+
+def estimate(record, params: EngineParameters, *, method: str = DEFAULT_METHOD,
+             nominal_factor: float = 1.0, load: float | None = None,
+             on_divergence: str = "raise", progress: bool = False,
+             **options) -> EstimateResult:
+    """Instantaneous friction torque from a bench record, without the truth.
+
+    Parameters
+    ----------
+    record : crank_slider.records.BenchRecord
+        Measured signals (t in s, y1..y3 in rad, p_cyl absolute in Pa,
+        t_load in N m); only the channels the method needs are read.
+    params : EngineParameters
+        The engine's geometry, masses, inertias, stiffnesses (its friction
+        model is not used).
+    method : str
+        One of :data:`METHODS` (default ``"kalman"``).
+    nominal_factor : float
+        Scales the nominal model's masses, inertias, stiffnesses and damping
+        (0.8: the paper's 20 %-low nominal; 1.0: the engine file as is).
+        Between 0.5 and 1.5. P-omega always uses ``params`` as given.
+    load : float, optional
+        Constant load torque in N m when the record has no T_load column.
+    on_divergence : {"raise", "warn"}
+        A diverged estimate raises :class:`EstimationError` (default) or
+        warns (:class:`EstimationWarning`) and is flagged in diagnostics.
+    **options
+        The method's own settings (e.g. ``accel_noise``, ``meas_noise`` for
+        kalman; ``bandwidth``, ``boundary_layer`` for smo).
+
+    Returns
+    -------
+    EstimateResult
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {sorted(METHODS)}, got {method!r}")
+    if not isinstance(params, EngineParameters):
+        raise TypeError(f"params must be EngineParameters, got {type(params).__name__}")
+    if isinstance(nominal_factor, bool) or not isinstance(nominal_factor, (int, float)) or not (
+            math.isfinite(nominal_factor) and 0.5 <= nominal_factor <= 1.5):
+        raise ValueError(f"nominal_factor must be between 0.5 and 1.5, got {nominal_factor!r}")
+    if on_divergence not in ("raise", "warn"):
+        raise ValueError(f"on_divergence must be 'raise' or 'warn', got {on_divergence!r}")
+    spec = METHODS[method]
+    t, y, p_cyl, t_load = _record_arrays(record, load)
+    missing = [c for c in spec.needs if c not in y]
+    if missing:
+        have = ", ".join(sorted(y))
+        raise ValueError(f"method {method!r} needs {', '.join(spec.needs)}; the record has "
+                         f"{have} (missing {', '.join(missing)}); method 'raw' needs y1 only")
+    if t.size < 3:
+        raise ValueError("the record needs at least 3 rows")
+    wall = time.perf_counter()
+    ctx = _Context(t, y, p_cyl - params.crankcase_pressure, t_load, params,
+                   float(nominal_factor), progress)
+    out = spec.function(ctx, **options)
+    tab = _p_omega(params)
+    tfe = np.asarray(tab(out.theta, out.theta_dot, out.theta_ddot, ctx.p_gas, ctx.t_load))
+    diag = dict(out.diagnostics)
+    problems = _check_health(out.theta, out.theta_dot, ctx, diag)
+    diverged = bool(problems)
+    diag["diverged"] = diverged
+    diag["warnings"] = problems
+    cycles = cycle_table(out.theta, t, tfe, params.displacement) if not diverged else \
+        cycle_table(np.zeros(0), np.zeros(0), np.zeros(0), params.displacement)
+    settings = {"method": method, "nominal_factor": float(nominal_factor),
+                "options": {k: _plain(v) for k, v in options.items()},
+                "method_settings": {k: _plain(v) for k, v in out.settings.items()},
+                "record": {"source": str(getattr(record, "source", "")), "rows": int(t.size),
+                           "channels": sorted(y), "load_column": getattr(record, "t_load",
+                                                                         None) is not None},
+                "engine": params.to_dict()}
+    if load is not None:
+        settings["load"] = float(load)
+    res = EstimateResult(t, out.theta, out.theta_dot, out.theta_ddot, tfe, out.q, cycles,
+                         diag, settings, method, time.perf_counter() - wall)
+    if diverged:
+        msg = f"estimate ({method}) diverged: " + "; ".join(problems)
+        if on_divergence == "raise":
+            raise EstimationError(msg)
+        warnings.warn(msg, EstimationWarning, stacklevel=2)
+    return res
+
+
+def _plain(v):
+    """A settings value as TOML-able plain data."""
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, (np.floating, np.integer)):
+        return v.item()
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if isinstance(v, dict):
+        return {str(k): _plain(x) for k, x in v.items()}
+    return v
