@@ -183,6 +183,8 @@ class SampledGains:
     switching : (m, n, 3) corrections (rad, rad/s, rad/s^2) at |sat| = 1.
     boundary_layer : (n,) rad (0: no switching term).
     design : how the gains were made (method and its settings), for results.
+    innovation_variance : (m, n) rad^2, the innovation variance the design
+        expects (Kalman: H P H^T + R), or None.
     """
 
     intervals: np.ndarray
@@ -190,6 +192,7 @@ class SampledGains:
     switching: np.ndarray
     boundary_layer: np.ndarray
     design: dict = field(default_factory=dict)
+    innovation_variance: np.ndarray | None = None
 
     def table(self) -> tuple[np.ndarray, np.ndarray]:
         """(gT (m,), gL (m, 6n)): the kernel's layout (correction, then switching)."""
@@ -233,7 +236,12 @@ def _as_channels(name: str, value, n: int, *, positive: bool = True) -> np.ndarr
     return arr
 
 
-MEAS_NOISE_FLOOR = 1e-8  # rad: the measurement noise never assumed below this
+# rad: the measurement noise is never assumed below this. Far below any real
+# bench (edges timed at 80 MHz at 700 rpm: 9e-7 rad; 1 GHz: 7e-8 rad), it
+# only matters on noise-free simulated records, where the noise estimated
+# from the innovations is of order 1e-10 rad: a floor of 1e-8 held the
+# bandwidth down there (eps_fe 0.042 against 0.018 at 0.075 deg, case 1)
+MEAS_NOISE_FLOOR = 1e-9
 
 
 def design_kalman(model: NominalModel, intervals, *, accel_noise, meas_noise) -> SampledGains:
@@ -250,7 +258,7 @@ def design_kalman(model: NominalModel, intervals, *, accel_noise, meas_noise) ->
         nominal parameters' error) may change. Higher: faster, noisier.
     meas_noise : float or (n,)
         RMS noise of the measured states z = Cbar^-1 y, rad (floored at
-        1e-8 rad).
+        ``MEAS_NOISE_FLOOR``, 1e-9 rad).
     """
     n = model.n_modes + 1
     q = _as_channels("accel_noise", accel_noise, n)
@@ -260,15 +268,16 @@ def design_kalman(model: NominalModel, intervals, *, accel_noise, meas_noise) ->
     blocks = _channel_blocks(model)
     h = np.array([[1.0, 0.0, 0.0]])
     gains = np.zeros((grid.size, n, 3))
+    s_var = np.zeros((grid.size, n))
     for k, dt in enumerate(grid):
         for i, (a, c) in enumerate(blocks):
             phi, qd = _discretise(_channel_ct(a, c), q[i], float(dt))
             p = solve_discrete_are(phi.T, h.T, qd, np.array([[r[i] ** 2]]))
-            s = float((h @ p @ h.T)[0, 0]) + r[i] ** 2
-            gains[k, i] = (p @ h.T).ravel() / s
+            s_var[k, i] = float((h @ p @ h.T)[0, 0]) + r[i] ** 2
+            gains[k, i] = (p @ h.T).ravel() / s_var[k, i]
     design = {"method": "kalman", "accel_noise": q.tolist(), "meas_noise": r.tolist(),
               "linearized_at": "x_r = 0"}
-    return SampledGains(grid, gains, np.zeros_like(gains), np.zeros(n), design)
+    return SampledGains(grid, gains, np.zeros_like(gains), np.zeros(n), design, s_var)
 
 
 def design_sampled_smo(model: NominalModel, intervals, *, bandwidth=2.0e4,
@@ -496,3 +505,17 @@ def noise_from_innovations(model: NominalModel, gains: SampledGains, dt: float,
         gamma = 1.0 + float((h @ x @ h.T)[0, 0])
         out[i] = math.sqrt(float(np.mean(np.square(innovation[:, i]))) / gamma)
     return out
+
+
+def innovation_nll(gains: SampledGains, t, innovation, channel: int = 0,
+                   start: int = 0) -> float:
+    """Mean negative log-likelihood of one channel's innovations under the
+    design's own innovation variance (Gaussian, per sample: log S + e^2 / S),
+    from sample ``start`` on: the prediction-error criterion by which a
+    Kalman filter's noise intensities are tuned from data alone."""
+    if gains.innovation_variance is None:
+        raise ValueError("these gains carry no innovation variance (not a Kalman design)")
+    dt = np.diff(np.asarray(t, dtype=float))[max(start, 1) - 1:]
+    e = np.asarray(innovation, dtype=float)[max(start, 1):, channel]
+    sv = np.interp(dt, gains.intervals, gains.innovation_variance[:, channel])
+    return float(np.mean(np.log(sv) + e * e / sv))
