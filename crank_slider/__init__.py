@@ -8,11 +8,13 @@ values the observer package is judged against.
 from .friction import FrictionComponents, FrictionParameters
 from .params import EngineParameters, ParameterError
 from .plant import AssemblyError, CrankSlider, DynamicsSolution
+from .records import BenchRecord, RecordError, TruthRecord, write_bench_pair
 from .simulate import SimulationError, SimulationResult, signal_unit, simulate
 from .urdf import ElasticSpec, build_urdf
 
 __all__ = [
     "AssemblyError",
+    "BenchRecord", "RecordError", "TruthRecord", "write_bench_pair",
     "CrankSlider",
     "DynamicsSolution",
     "ElasticSpec",
