@@ -5,6 +5,7 @@ section 2: its motion, friction torque and sensor signals are the "exact"
 values the observer package is judged against.
 """
 
+from .acquisition import AcquisitionSettings, acquire, simulate_bench
 from .friction import FrictionComponents, FrictionParameters
 from .params import EngineParameters, ParameterError
 from .plant import AssemblyError, CrankSlider, DynamicsSolution
@@ -13,6 +14,7 @@ from .simulate import SimulationError, SimulationResult, signal_unit, simulate
 from .urdf import ElasticSpec, build_urdf
 
 __all__ = [
+    "AcquisitionSettings", "acquire", "simulate_bench",
     "AssemblyError",
     "BenchRecord", "RecordError", "TruthRecord", "write_bench_pair",
     "CrankSlider",
