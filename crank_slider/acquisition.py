@@ -75,7 +75,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from .simulate import SimulationResult
 
 __all__ = ["AcquisitionSettings", "AcquisitionError", "acquire", "simulate_bench",
-           "edge_spacing_deg", "graduation_errors"]
+           "bench_settings", "edge_spacing_deg", "graduation_errors"]
 
 DEG = math.pi / 180.0
 CYCLE_RAD = 4.0 * math.pi
@@ -320,8 +320,8 @@ def _load_at(load, t: np.ndarray) -> np.ndarray:
     return np.full(t.shape, float(load))
 
 
-def acquire(sim: SimulationResult, settings: AcquisitionSettings, *, gas="default",
-            load: float | Callable[[float], float] = 0.0, cycles: int | None = None,
+def acquire(sim: SimulationResult, settings: AcquisitionSettings, *, gas,
+            load: float | Callable[[float], float], cycles: int | None = None,
             plant: CrankSlider | None = None, friction: bool | None = None,
             source: str = "simulated bench", with_truth: bool = True
             ) -> tuple[BenchRecord, TruthRecord | None]:
@@ -349,9 +349,8 @@ def acquire(sim: SimulationResult, settings: AcquisitionSettings, *, gas="defaul
     source : str
         Description kept in the records' ``source``.
     with_truth : bool
-        Evaluate the truth (the plant's signals at every row, about 0.3-1 ms
-        a row for the elastic plant: most of the cost at fine rows); False
-        returns None in its place.
+        Evaluate the truth (the plant's full signals at every row, which
+        dominates the cost at fine rows); False returns None in its place.
 
     Returns
     -------
@@ -593,6 +592,23 @@ def simulate_bench(params: EngineParameters, *, rpm: float, load, cycles: int,
     bench, truth = acquire(sim, settings, gas=gas, load=load, cycles=cycles, plant=plant,
                            source=f"simulated bench, {rpm:g} rpm, load {load!r} N m")
     return bench, truth, sim
+
+
+def bench_settings(params: EngineParameters, settings: AcquisitionSettings, *, rpm: float,
+                   load, cycles: int, gas="default", **more: Any) -> dict[str, Any]:
+    """The ``settings`` table :func:`~crank_slider.records.write_bench_pair` writes to
+    ``settings.toml`` for a simulated record.
+
+    Returns ``{"run": {...}, "acquisition": {...}, "engine": {...}}``: the run's
+    initial speed (``rpm``), load (``load_N_m``, or "function of time"), cycles,
+    gas model name, seed and ``more``; every acquisition setting
+    (:meth:`AcquisitionSettings.to_dict`; ``clock_hz`` left out when None);
+    the engine parameters (:meth:`EngineParameters.to_dict`, SI units).
+    """
+    run = {"rpm": float(rpm), "load_N_m": "function of time" if callable(load) else float(load),
+           "cycles": int(cycles), "gas": gas if isinstance(gas, str) or gas is None
+           else type(gas).__name__, "seed": settings.seed, **more}
+    return {"run": run, "acquisition": settings.to_dict(), "engine": params.to_dict()}
 
 
 def _concatenate(pieces: list[SimulationResult]) -> SimulationResult:

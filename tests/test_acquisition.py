@@ -20,6 +20,7 @@ from crank_slider.acquisition import (
     AcquisitionError,
     AcquisitionSettings,
     acquire,
+    bench_settings,
     edge_spacing_deg,
     graduation_errors,
     simulate_bench,
@@ -50,8 +51,8 @@ def run(params, rigid):
 
 
 def get(run, rigid, with_truth=True, **settings):
-    return acquire(run[2], AcquisitionSettings(**settings), load=LOAD, plant=rigid,
-                   with_truth=with_truth)
+    return acquire(run[2], AcquisitionSettings(**settings), gas="default", load=LOAD,
+                   plant=rigid, with_truth=with_truth)
 
 
 # ----------------------------------------------------------------------- settings
@@ -295,24 +296,29 @@ def test_truth_against_finite_differences(run, rigid):
     assert truth.q is None  # the rigid plant has no modal coordinates
 
 
-def test_same_seed_same_files(run, rigid, tmp_path):
+def test_same_seed_same_files(run, rigid, params, tmp_path):
     settings = AcquisitionSettings.realistic(0.5, angle_noise_rad=1e-5, seed=5,
                                              pressure_noise_bar=0.1)
     paths = []
     for name, s in (("a", settings), ("b", settings),
                     ("c", AcquisitionSettings.realistic(0.5, angle_noise_rad=1e-5, seed=6,
                                                         pressure_noise_bar=0.1))):
-        bench, truth = acquire(run[2], s, load=LOAD, plant=rigid)
+        bench, truth = acquire(run[2], s, gas="default", load=LOAD, plant=rigid)
         paths.append(write_bench_pair(tmp_path / name, bench, truth,
-                                      settings={"acquisition": s.to_dict(), "rpm": 1432.0}))
+                                      settings=bench_settings(params, s, rpm=1432, load=LOAD,
+                                                              cycles=1)))
     for i in range(3):
         assert paths[0][i].read_bytes() == paths[1][i].read_bytes()
     assert paths[0][0].read_bytes() != paths[2][0].read_bytes()
     with open(paths[0][2], "rb") as fh:
         st = tomllib.load(fh)
     assert AcquisitionSettings.from_dict(st["acquisition"]) == settings
+    assert EngineParameters.from_dict(st["engine"]) == params
+    assert st["run"] == {"rpm": 1432.0, "load_N_m": LOAD, "cycles": 1, "gas": "default",
+                         "seed": 5}
     back = BenchRecord.from_csv(paths[0][0])
-    assert np.array_equal(back.t, acquire(run[2], settings, load=LOAD, plant=rigid)[0].t)
+    again = acquire(run[2], settings, gas="default", load=LOAD, plant=rigid)[0]
+    assert np.array_equal(back.t, again.t)
 
 
 def test_channels_subset_keeps_noise(run, rigid):
@@ -326,20 +332,21 @@ def test_acquire_refuses_bad_runs(run, rigid, params):
     sim = run[2]
     with pytest.raises(AcquisitionError, match=r"2 cycle\(s\) at 1 deg per row need it past "
                        r"1441\.00 deg"):
-        acquire(sim, AcquisitionSettings.ideal(), load=LOAD, cycles=2, plant=rigid)
+        acquire(sim, AcquisitionSettings.ideal(), gas="default", load=LOAD, cycles=2,
+                plant=rigid)
     with pytest.raises(AcquisitionError, match="needs the simulated plant"):
-        acquire(sim, AcquisitionSettings.ideal(), load=LOAD)
+        acquire(sim, AcquisitionSettings.ideal(), gas="default", load=LOAD)
     from dataclasses import replace
 
     coarse = replace(sim, t=sim.t[::8], q=sim.q[::8], v=sim.v[::8],
                      signals={k: v[::8] for k, v in sim.signals.items()})
     with pytest.raises(AcquisitionError, match=r"samples up to 0\.4\d* crank deg apart; at most "
                        r"0\.2 deg"):
-        acquire(coarse, AcquisitionSettings.ideal(), load=LOAD, plant=rigid)
+        acquire(coarse, AcquisitionSettings.ideal(), gas="default", load=LOAD, plant=rigid)
     late = replace(sim, t=sim.t[200:], q=sim.q[200:], v=sim.v[200:],
                    signals={k: v[200:] for k, v in sim.signals.items()})
     with pytest.raises(AcquisitionError, match="it must start before 0"):
-        acquire(late, AcquisitionSettings.ideal(), load=LOAD, plant=rigid)
+        acquire(late, AcquisitionSettings.ideal(), gas="default", load=LOAD, plant=rigid)
     with pytest.raises(AcquisitionError, match=r"rpm = 20 is outside the plausible 50 \.\. "
                        r"10000 rpm"):
         simulate_bench(params, rpm=20, load=LOAD, cycles=1,
@@ -347,3 +354,60 @@ def test_acquire_refuses_bad_runs(run, rigid, params):
     with pytest.raises(AcquisitionError, match="cycles = 0 must be an integer from 1 to 1000"):
         simulate_bench(params, rpm=1432, load=LOAD, cycles=0,
                        settings=AcquisitionSettings.ideal(), plant=rigid)
+
+
+# ------------------------------------------------------------------ elastic plant
+@pytest.fixture(scope="module")
+def elastic_run(params):
+    """One cycle of the elastic plant at 1432 rpm through simulate_bench, realistic
+    sensors (40-100 s on these machines, hence slow)."""
+    return simulate_bench(params, rpm=1432, load=LOAD, cycles=1,
+                          settings=AcquisitionSettings.realistic(1.0))
+
+
+@pytest.mark.slow
+def test_elastic_bench(elastic_run, params):
+    bench, truth, sim = elastic_run
+    assert len(bench) == 722 and truth.q.shape == (722, 3)
+    assert bench.has("y2") and bench.has("y3") and bench.has("t_load")
+    # clock: the gear end is at most one tick short of its (displaced) line at
+    # the recorded time (plant's own angle and speed; 1e-3 tick of slack)
+    r = (truth.extra["y1_line"] - truth.extra["y1"]) / truth.extra["y1_dot"] / TICK
+    assert r.min() > -1e-3 and r.max() < 1 + 1e-3
+    # twist transducer: the plant's twist plus 1e-7 rad noise; 722 draws give a
+    # relative sigma of 2.6 % on the std (15 % allowed); the twist itself
+    # (sampled 0-12.5 ns off the truth's time: a 1e-5 rad, 1 kHz twist moves
+    # by < 1e-9 rad meanwhile, 1 % of the noise) is the reference
+    e3 = bench.y3 - truth.extra["y3"]
+    assert np.std(e3) == pytest.approx(1e-7, rel=0.15)
+    assert np.max(np.abs(truth.extra["y3"])) > 10 * 1e-7  # a real twist to measure
+    # flywheel counter: two edges' graduation errors (4.5 sigma of 2e-6 rad),
+    # plus a tick of travel (omega / 80 MHz = 1.9e-6 rad)
+    assert np.max(np.abs(bench.y2 - truth.extra["y2"])) < 2 * 4.5 * 2e-6 + 1.9e-6
+
+
+@pytest.mark.slow
+def test_elastic_interpolation_accuracy(elastic_run, params):
+    """The dense grid's accuracy, measured: edge times from every other sample (a
+    0.1 deg grid) against the full 0.05 deg grid. The spline error falls as h^4,
+    so the full grid's own error is 16 times smaller than this difference."""
+    from dataclasses import replace
+
+    _, _, sim = elastic_run
+    half = replace(sim, t=sim.t[::2], q=sim.q[::2], v=sim.v[::2],
+                   signals={k: v[::2] for k, v in sim.signals.items()})
+    plant = CrankSlider(params)
+    s = AcquisitionSettings.ideal(0.25)
+    full_b, _ = acquire(sim, s, gas="default", load=LOAD, plant=plant, with_truth=False)
+    half_b, _ = acquire(half, s, gas="default", load=LOAD, plant=plant, with_truth=False)
+    # crossing times agree to 5e-9 rad of travel (3e-11 s, 2.7e-3 of a tick);
+    # the start-up ringing right after the run's start is the worst place
+    dt = np.abs(full_b.t - half_b.t)
+    assert np.max(dt) * 150.0 < 5e-9
+    np.testing.assert_allclose(half_b.y3, full_b.y3, rtol=0, atol=3e-7)  # 0.1 deg: 2e-7
+    # the truth at exact times sits on the lines (the plant's own sensor angle
+    # from Hermite-interpolated states; 1e-9 rad)
+    b, tr = acquire(sim, AcquisitionSettings.ideal(1.0), gas="default", load=LOAD,
+                    plant=plant)
+    np.testing.assert_allclose(tr.extra["y1"], tr.extra["y1_line"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(tr.extra["y3"], b.y3, rtol=0, atol=1e-9)
