@@ -585,8 +585,9 @@ def simulate_bench(params: EngineParameters, *, rpm: float, load, cycles: int,
         if theta_a >= goal:
             break
         if omega < 50 * RPM:
-            raise AcquisitionError(f"the engine slowed to {omega / RPM:.0f} rpm before "
-                                   f"{cycles} cycle(s): lower the load ({load!r} N m)")
+            raise AcquisitionError(f"the engine slowed below 50 rpm (to {omega / RPM:.0f} rpm) "
+                                   f"before {cycles} cycle(s): lower the load ({load!r} N m) "
+                                   "or raise rpm")
         state = (res.q[-1], res.v[-1])
     sim = pieces[0] if len(pieces) == 1 else _concatenate(pieces)
     bench, truth = acquire(sim, settings, gas=gas, load=load, cycles=cycles, plant=plant,

@@ -356,6 +356,39 @@ def test_acquire_refuses_bad_runs(run, rigid, params):
                        settings=AcquisitionSettings.ideal(), plant=rigid)
 
 
+def test_simulate_bench_extends_a_slowing_run(params, rigid):
+    # 60 N m at 700 rpm halves the speed within the cycle: the first run (5 %
+    # more time than at the initial speed) falls short and is continued
+    bench, truth, sim = simulate_bench(params, rpm=700, load=60.0, cycles=1,
+                                       settings=AcquisitionSettings.ideal(1.0), plant=rigid)
+    assert sim.meta["pieces"] >= 2
+    dt = np.diff(sim.t)  # one uniform dense grid across the joins (1e-9 relative)
+    np.testing.assert_allclose(dt, dt[0], rtol=1e-9)
+    assert len(bench) == 722 and truth.theta_dot[-1] < 0.6 * truth.theta_dot[0]
+    # the joins restart the integrator from the last state: against one
+    # uninterrupted run on the same grid, the crank angle agrees to 1e-7 rad
+    # (DOP853 at rtol 1e-10 holds ~1e-10 rad a cycle; a bad join would show
+    # at the size of a step's travel, 2e-4 rad)
+    from crank_slider import simulate
+
+    one = simulate(rigid, (0.0, float(sim.t[-1])), theta0=-5 * DEG, theta_dot0=700 * math.pi / 30,
+                   load=60.0, t_eval=sim.t, outputs="sensors")
+    np.testing.assert_allclose(sim.y1, one.y1, rtol=0, atol=1e-7)
+
+
+def test_simulate_bench_stall(params, rigid):
+    with pytest.raises(AcquisitionError, match=r"the engine slowed below 50 rpm .* before 1 "
+                       r"cycle\(s\): lower the load \(100\.0 N m\)"):
+        simulate_bench(params, rpm=700, load=100.0, cycles=1,
+                       settings=AcquisitionSettings.ideal(1.0), plant=rigid)
+
+
+def test_acquire_default_cycles(run, rigid):
+    bench, _ = acquire(run[2], AcquisitionSettings.ideal(1.0), gas="default", load=LOAD,
+                       plant=rigid, with_truth=False)
+    assert len(bench) == 722  # all complete cycles of the run: one
+
+
 # ------------------------------------------------------------------ elastic plant
 @pytest.fixture(scope="module")
 def elastic_run(params):
