@@ -317,8 +317,15 @@ def _read_csv(path, layout: Mapping[str, ColumnSpec], *, kind: str,
         line = raw.count(b"\n", 0, exc.start) + 1
         start = raw.rfind(b"\n", 0, exc.start) + 1
         col = raw.count(b",", start, exc.start) + 1
-        raise RecordError(f"{name}: line {line}, column {col}: byte 0x{raw[exc.start]:02x} is "
-                          "not UTF-8 text (save the file as UTF-8 or plain ASCII)") from None
+        label = str(col)
+        if line > 1:  # name the column by its header cell when that line is readable
+            try:
+                cells = raw[:raw.index(b"\n")].decode("utf-8").strip().split(",")
+                label = f"'{cells[col - 1].strip()}'"
+            except (UnicodeDecodeError, IndexError, ValueError):
+                pass
+        raise RecordError(f"{name}: line {line}, column {label}: byte 0x{raw[exc.start]:02x} "
+                          "is not UTF-8 text (save the file as UTF-8 or plain ASCII)") from None
     rows = list(csv.reader(io.StringIO(text, newline="")))
     # physical line of each row (a reader skips nothing here: no quoted newlines expected)
     while rows and not any(c.strip() for c in rows[-1]):

@@ -256,8 +256,30 @@ def test_non_utf8_bytes(tmp_path):
     raw = ("\n".join(lines[:3]) + "\n").encode() + b"0.0003,0.03,1\xe9,30.0\n" + (
         "\n".join(lines[4:]) + "\n").encode()
     path.write_bytes(raw)
-    with pytest.raises(RecordError, match=r"line 4, column 3: byte 0xe9 is not UTF-8"):
+    with pytest.raises(RecordError, match=r"line 4, column 'p_cyl \[bar\]': byte 0xe9 is not "
+                       r"UTF-8"):
         BenchRecord.from_csv(path)
+    path.write_bytes(b"t [s],y1 [\xb0]\n")  # a Latin-1 degree sign in the header
+    with pytest.raises(RecordError, match=r"line 1, column 2: byte 0xb0 is not UTF-8"):
+        BenchRecord.from_csv(path)
+
+
+def test_windows_line_endings(tmp_path):
+    path = tmp_path / "crlf.csv"
+    path.write_bytes(("\r\n".join(lines_of()) + "\r\n").encode())
+    rec = BenchRecord.from_csv(path)
+    assert len(rec) == 800 and rec.t_load[-1] == 30.0
+
+
+def test_truth_needs_all_three_modal_coordinates(tmp_path):
+    path = tmp_path / "truth.csv"
+    path.write_text("t [s],theta [rad],theta_dot [rad/s],theta_ddot [rad/s^2],T_f [N m],"
+                    "p_cyl [bar],T_load [N m],q1 [rad],q2 [rad]\n"
+                    "0.0,0.0,150.0,0.0,-5.0,1.0,30.0,0.0,0.0\n"
+                    "1e-4,0.015,150.0,0.0,-5.0,1.0,30.0,0.0,0.0\n")
+    with pytest.raises(RecordError, match=r"line 1, column 'q3': missing \(q1, q2, q3 come "
+                       r"together"):
+        TruthRecord.from_csv(path)
 
 
 def test_bom_accepted(tmp_path):
