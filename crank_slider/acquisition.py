@@ -219,12 +219,13 @@ class AcquisitionSettings:
 
     @classmethod
     def realistic(cls, row_deg: float = 1.0, **changes: Any) -> AcquisitionSettings:
-        """A good indicating system: 3600-line discs in quadrature at both ends, edges
-        timed at 80 MHz, 2e-6 rad RMS graduation error (about 0.4 arc-second), twist
-        noise 1e-7 rad, pressure noise 0.02 bar; ``changes`` override any field."""
+        """The realistic bench of issue 10's accuracy targets: 3600-line discs in
+        quadrature at both ends, edges timed by an 80 MHz counter, twist noise 1e-7
+        rad; no graduation error, pressure error or load ripple unless ``changes``
+        set them (``changes`` override any field, e.g. ``pressure_phase_deg=0.1,
+        pressure_offset_bar=0.1`` for the targets' second row)."""
         base = dict(rows="edges", row_deg=row_deg, lines=3600, quadrature=True,
-                    clock_hz=80e6, graduation_error_rad=2e-6, twist_noise_rad=1e-7,
-                    pressure_noise_bar=0.02)
+                    clock_hz=80e6, twist_noise_rad=1e-7)
         base.update(changes)
         return cls(**base)
 

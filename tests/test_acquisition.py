@@ -96,6 +96,7 @@ def test_presets_and_dict_round_trip():
     assert (real.lines, real.clock_hz, real.quadrature) == (3600, 80e6, True)
     assert real.twist_noise_rad == 5e-8 and real.row_deg == 0.25
     assert AcquisitionSettings.realistic().twist_noise_rad == 1e-7
+    assert real.graduation_error_rad == real.pressure_noise_bar == real.load_ripple == 0
     assert edge_spacing_deg(real) == 0.025 and real.edges_per_rev == 14400
     for s in (ideal, real):
         d = {k: v for k, v in s.to_dict().items() if v is not None}  # as TOML keeps it
@@ -395,7 +396,7 @@ def elastic_run(params):
     """One cycle of the elastic plant at 1432 rpm through simulate_bench, realistic
     sensors (40-100 s on these machines, hence slow)."""
     return simulate_bench(params, rpm=1432, load=LOAD, cycles=1,
-                          settings=AcquisitionSettings.realistic(1.0))
+                          settings=AcquisitionSettings.realistic(1.0, graduation_error_rad=2e-6))
 
 
 @pytest.mark.slow
