@@ -368,6 +368,10 @@ def acquire(sim: SimulationResult, settings: AcquisitionSettings, *, gas,
     plant = plant if plant is not None else getattr(sim, "plant", None)
     if plant is None:
         raise AcquisitionError("acquire needs the simulated plant: pass plant=...")
+    kind = sim.meta.get("plant")
+    if kind is not None and kind != plant.kind:
+        raise AcquisitionError(f"plant is the {plant.kind} plant but sim ran the {kind} one "
+                               "(the truth must come from the simulated plant)")
     if friction is None:
         friction = bool(sim.meta.get("friction", True))
     for k in ("y1", "y2", "y3", "throw_angle"):
@@ -426,7 +430,7 @@ def acquire(sim: SimulationResult, settings: AcquisitionSettings, *, gas,
         y1_nom = spl["y1"](t_rec)
         line = y1_nom.copy()
     if np.any(np.diff(t_rec) <= 0):
-        raise AcquisitionError(f"clock_hz = {s.clock_hz:g} is too slow for rows "
+        raise AcquisitionError(f"clock_hz = {s.clock_hz} is too slow for rows "
                                f"{s.row_deg:g} deg apart at this speed (two rows fall on one "
                                "clock tick)")
 

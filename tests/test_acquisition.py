@@ -335,6 +335,10 @@ def test_acquire_refuses_bad_runs(run, rigid, params):
                        r"1441\.00 deg"):
         acquire(sim, AcquisitionSettings.ideal(), gas="default", load=LOAD, cycles=2,
                 plant=rigid)
+    with pytest.raises(AcquisitionError, match="plant is the elastic plant but sim ran the "
+                       "rigid one"):
+        acquire(sim, AcquisitionSettings.ideal(), gas="default", load=LOAD,
+                plant=CrankSlider(params))
     with pytest.raises(AcquisitionError, match="needs the simulated plant"):
         acquire(sim, AcquisitionSettings.ideal(), gas="default", load=LOAD)
     from dataclasses import replace
