@@ -5,14 +5,18 @@ section 2: its motion, friction torque and sensor signals are the "exact"
 values the observer package is judged against.
 """
 
+from .acquisition import AcquisitionSettings, acquire, simulate_bench
 from .friction import FrictionComponents, FrictionParameters
 from .params import EngineParameters, ParameterError
 from .plant import AssemblyError, CrankSlider, DynamicsSolution
+from .records import BenchRecord, RecordError, TruthRecord, write_bench_pair
 from .simulate import SimulationError, SimulationResult, signal_unit, simulate
 from .urdf import ElasticSpec, build_urdf
 
 __all__ = [
+    "AcquisitionSettings", "acquire", "simulate_bench",
     "AssemblyError",
+    "BenchRecord", "RecordError", "TruthRecord", "write_bench_pair",
     "CrankSlider",
     "DynamicsSolution",
     "ElasticSpec",
