@@ -170,42 +170,49 @@ KALMAN_REFERENCE_SPEED = 150.0  # rad/s
 KALMAN_MODAL_ACCEL_NOISE = 1.0e12
 
 
-def _sampled_run(ctx: _Context, design, *, name: str, meas_noise="auto",
-                 max_substep: float = 25e-6, **design_options) -> _MethodOutput:
+def _kalman_accel_noise(ctx: _Context, accel_noise, modal_accel_noise) -> list[float]:
+    if accel_noise is None:
+        accel_noise = KALMAN_ACCEL_NOISE * (abs(ctx.mean_speed) / KALMAN_REFERENCE_SPEED) ** 3
+    n = ctx.nominal.n_modes + 1
+    return [float(accel_noise)] + [float(modal_accel_noise)] * (n - 1)
+
+
+def _estimated_noise(ctx: _Context, grid, x0, accel_noise, max_substep) -> np.ndarray:
+    """Measurement noise of z = Cbar^-1 y from a first Kalman pass at the
+    floor noise (:func:`observer.sampled.noise_from_innovations`)."""
     from . import sampled as S
 
     nom = ctx.nominal
-    t, y = ctx.t, ctx.y_matrix()
-    grid = S.interval_grid(np.diff(t))
-    z0 = nom.measured_states(y[0])
-    x0 = ctx.initial_state(z0)
-    cls = S.KalmanObserver if name == "kalman" else S.SampledSlidingModeObserver
-    noise_info: dict[str, Any] = {}
-    if name == "kalman" and isinstance(meas_noise, str):
+    g = S.design_kalman(nom, grid, accel_noise=accel_noise, meas_noise=S.MEAS_NOISE_FLOOR)
+    r = S.KalmanObserver(nom, g, x0, max_substep=max_substep).run(
+        ctx.t, ctx.y_matrix(), ctx.p_gas, ctx.t_load)
+    k0 = max(10, ctx.t.size // 20)
+    return S.noise_from_innovations(nom, g, float(np.median(np.diff(ctx.t))),
+                                    r.innovation[k0:])
+
+
+def _meas_noise(meas_noise, n: int):
+    if isinstance(meas_noise, str):
         if meas_noise != "auto":
-            raise ValueError(f"meas_noise must be 'auto' or rad (1 or 3 numbers), got "
+            raise ValueError(f"meas_noise must be 'auto' or rad (1 or {n} numbers), got "
                              f"{meas_noise!r}")
-        # first pass with the floor noise, then the noise its innovations imply
-        g = design(nom, grid, meas_noise=S.MEAS_NOISE_FLOOR, **design_options)
-        r = cls(nom, g, x0, max_substep=max_substep).run(t, y, ctx.p_gas, ctx.t_load)
-        k0 = max(10, t.size // 20)
-        sig = S.noise_from_innovations(nom, g, float(np.median(np.diff(t))), r.innovation[k0:])
-        noise_info = {"meas_noise_estimated": sig.tolist()}
-        meas_noise = sig
-    if name == "kalman":
-        design_options["meas_noise"] = meas_noise
-    g = design(nom, grid, **design_options)
-    est = cls(nom, g, x0, max_substep=max_substep)
-    r = est.run(t, y, ctx.p_gas, ctx.t_load)
+        return None
+    return meas_noise
+
+
+def _sampled_output(ctx: _Context, est, gains, grid, info: dict) -> _MethodOutput:
+    nom = ctx.nominal
+    t = ctx.t
+    r = est.run(t, ctx.y_matrix(), ctx.p_gas, ctx.t_load)
     n = nom.n_modes + 1
     k0 = max(10, t.size // 20)
     innov = r.innovation[k0:]
     diag = {"innovation_rms": np.sqrt(np.mean(innov**2, axis=0)).tolist(),
-            "innovation_max": np.max(np.abs(innov), axis=0).tolist(), **noise_info}
-    if name == "smo":
+            "innovation_max": np.max(np.abs(innov), axis=0).tolist(), **info}
+    if est.name == "smo":
         diag["boundary_layer_outside"] = float(np.mean(r.saturated[k0:]))
-    settings = {**g.design, "max_substep": max_substep, "gain_table_intervals": grid.size,
-                "nominal_modes": list(nom.modal.index)}
+    settings = {**gains.design, "max_substep": est.max_substep,
+                "gain_table_intervals": grid.size, "nominal_modes": list(nom.modal.index)}
     settings.pop("method", None)
     return _MethodOutput(r.x[:, 0].copy(), r.x[:, n].copy(), r.acceleration[:, 0].copy(),
                          r.x[:, 1:n].copy(), diag, settings)
@@ -214,21 +221,49 @@ def _sampled_run(ctx: _Context, design, *, name: str, meas_noise="auto",
 def _method_kalman(ctx: _Context, *, accel_noise: float | None = None,
                    modal_accel_noise: float = KALMAN_MODAL_ACCEL_NOISE, meas_noise="auto",
                    max_substep: float = 25e-6) -> _MethodOutput:
-    from .sampled import design_kalman
+    from . import sampled as S
 
-    if accel_noise is None:
-        accel_noise = KALMAN_ACCEL_NOISE * (abs(ctx.mean_speed) / KALMAN_REFERENCE_SPEED) ** 3
-    n = ctx.nominal.n_modes + 1
-    q = [float(accel_noise)] + [float(modal_accel_noise)] * (n - 1)
-    return _sampled_run(ctx, design_kalman, name="kalman", meas_noise=meas_noise,
-                        max_substep=max_substep, accel_noise=q)
+    nom = ctx.nominal
+    grid = S.interval_grid(np.diff(ctx.t))
+    x0 = ctx.initial_state(nom.measured_states(ctx.y_matrix()[0]))
+    q = _kalman_accel_noise(ctx, accel_noise, modal_accel_noise)
+    sig = _meas_noise(meas_noise, nom.n_modes + 1)
+    info: dict[str, Any] = {}
+    if sig is None:
+        sig = _estimated_noise(ctx, grid, x0, q, max_substep)
+        info["meas_noise_estimated"] = sig.tolist()
+    g = S.design_kalman(nom, grid, accel_noise=q, meas_noise=sig)
+    return _sampled_output(ctx, S.KalmanObserver(nom, g, x0, max_substep=max_substep), g,
+                           grid, info)
 
 
-def _method_smo(ctx: _Context, *, max_substep: float = 25e-6, **options) -> _MethodOutput:
-    from .sampled import design_sampled_smo
+def _method_smo(ctx: _Context, *, bandwidth="auto", meas_noise="auto",
+                accel_noise: float | None = None,
+                modal_accel_noise: float = KALMAN_MODAL_ACCEL_NOISE,
+                max_substep: float = 25e-6, **options) -> _MethodOutput:
+    from . import sampled as S
 
-    return _sampled_run(ctx, design_sampled_smo, name="smo", max_substep=max_substep,
-                        **options)
+    nom = ctx.nominal
+    grid = S.interval_grid(np.diff(ctx.t))
+    x0 = ctx.initial_state(nom.measured_states(ctx.y_matrix()[0]))
+    info: dict[str, Any] = {}
+    if isinstance(bandwidth, str):
+        if bandwidth != "auto":
+            raise ValueError(f"bandwidth must be 'auto' or rad/s (1 or 3 numbers), got "
+                             f"{bandwidth!r}")
+        # the bandwidth the Kalman design finds for this record's noise
+        q = _kalman_accel_noise(ctx, accel_noise, modal_accel_noise)
+        sig = _meas_noise(meas_noise, nom.n_modes + 1)
+        if sig is None:
+            sig = _estimated_noise(ctx, grid, x0, q, max_substep)
+            info["meas_noise_estimated"] = sig.tolist()
+        gk = S.design_kalman(nom, grid, accel_noise=q, meas_noise=sig)
+        bandwidth = S.equivalent_bandwidth(nom, gk, float(np.median(np.diff(ctx.t))))
+        info["bandwidth_from_kalman"] = bandwidth.tolist()
+    g = S.design_sampled_smo(nom, grid, bandwidth=bandwidth, **options)
+    return _sampled_output(ctx, S.SampledSlidingModeObserver(nom, g, x0,
+                                                             max_substep=max_substep), g, grid,
+                           info)
 
 
 def _method_smo_continuous(ctx: _Context, **gain_options) -> _MethodOutput:

@@ -519,3 +519,24 @@ def innovation_nll(gains: SampledGains, t, innovation, channel: int = 0,
     e = np.asarray(innovation, dtype=float)[max(start, 1):, channel]
     sv = np.interp(dt, gains.intervals, gains.innovation_variance[:, channel])
     return float(np.mean(np.log(sv) + e * e / sv))
+
+
+def equivalent_bandwidth(model: NominalModel, gains: SampledGains, dt: float) -> np.ndarray:
+    """Per channel, the continuous bandwidth (rad/s) of a design's error
+    dynamics at interval dt: the geometric mean of |ln z| / dt over the
+    three closed-loop poles z of (I - L H) Phi. How the ``smo`` method takes
+    its bandwidth from the Kalman design of the same record by default (a
+    fixed 2e4 rad/s gave eps_fe 3.7 on a realistic 1 deg record, where the
+    Kalman design chose ~1e4)."""
+    blocks = _channel_blocks(model)
+    k = int(np.clip(np.searchsorted(gains.intervals, dt), 0, gains.intervals.size - 1))
+    h = np.array([[1.0, 0.0, 0.0]])
+    out = np.zeros(len(blocks))
+    for i, (a, c) in enumerate(blocks):
+        phi = expm(_channel_ct(a, c) * float(dt))
+        lg = gains.correction[k, i].reshape(3, 1)
+        z = np.linalg.eigvals((np.eye(3) - lg @ h) @ phi)
+        lam = np.abs(np.log(np.maximum(np.abs(z), 1e-12).astype(complex)
+                            * np.exp(1j * np.angle(z)))) / dt
+        out[i] = float(np.exp(np.mean(np.log(lam))))
+    return out
