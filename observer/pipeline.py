@@ -47,8 +47,9 @@ from functools import lru_cache
 from typing import Any
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
-from crank_slider import CrankSlider, EngineParameters
+from crank_slider import CrankSlider, EngineParameters, FrictionParameters
 
 from .nominal import NominalModel
 from .p_omega import TabulatedPOmega
@@ -69,14 +70,29 @@ class EstimationWarning(UserWarning):
 
 
 # ------------------------------------------------------------ engine context
+def _without_friction(params: EngineParameters) -> EngineParameters:
+    """The engine with the default friction constants: what the estimation
+    side builds its models from, so that no result can depend on the engine
+    file's friction model (friction is the unknown)."""
+    return params.replace(friction=FrictionParameters())
+
+
 @lru_cache(maxsize=8)
-def _nominal(params: EngineParameters, factor: float) -> NominalModel:
+def _nominal_cached(params: EngineParameters, factor: float) -> NominalModel:
     return NominalModel(params, factor=factor)
 
 
+def _nominal(params: EngineParameters, factor: float) -> NominalModel:
+    return _nominal_cached(_without_friction(params), factor)
+
+
 @lru_cache(maxsize=8)
-def _p_omega(params: EngineParameters) -> TabulatedPOmega:
+def _p_omega_cached(params: EngineParameters) -> TabulatedPOmega:
     return TabulatedPOmega(CrankSlider(params, elastic=False))
+
+
+def _p_omega(params: EngineParameters) -> TabulatedPOmega:
+    return _p_omega_cached(_without_friction(params))
 
 
 @dataclass
@@ -168,6 +184,7 @@ def _method_modal(ctx: _Context) -> _MethodOutput:
 KALMAN_ACCEL_NOISE = 1.0e6
 KALMAN_REFERENCE_SPEED = 150.0  # rad/s
 KALMAN_MODAL_ACCEL_NOISE = 1.0e12
+NOISE_ROWS = 4000  # innovations the measurement-noise estimate uses
 
 
 def _kalman_accel_noise(ctx: _Context, accel_noise, modal_accel_noise) -> list[float]:
@@ -183,12 +200,15 @@ def _estimated_noise(ctx: _Context, grid, x0, accel_noise, max_substep) -> np.nd
     from . import sampled as S
 
     nom = ctx.nominal
+    # the noise estimate needs the gains at the typical interval only, and a
+    # few thousand innovations past the start (the variance to ~3 %)
+    grid = np.array([float(np.median(np.diff(ctx.t)))])
     g = S.design_kalman(nom, grid, accel_noise=accel_noise, meas_noise=S.MEAS_NOISE_FLOOR)
-    r = S.KalmanObserver(nom, g, x0, max_substep=max_substep).run(
-        ctx.t, ctx.y_matrix(), ctx.p_gas, ctx.t_load)
     k0 = max(10, ctx.t.size // 20)
-    return S.noise_from_innovations(nom, g, float(np.median(np.diff(ctx.t))),
-                                    r.innovation[k0:])
+    end = min(ctx.t.size, k0 + NOISE_ROWS)
+    r = S.KalmanObserver(nom, g, x0, max_substep=max_substep).run(
+        ctx.t[:end], ctx.y_matrix()[:end], ctx.p_gas[:end], ctx.t_load[:end])
+    return S.noise_from_innovations(nom, g, float(grid[0]), r.innovation[k0:])
 
 
 def _meas_noise(meas_noise, n: int):
@@ -220,7 +240,7 @@ def _sampled_output(ctx: _Context, est, gains, grid, info: dict) -> _MethodOutpu
 
 def _method_kalman(ctx: _Context, *, accel_noise: float | None = None,
                    modal_accel_noise: float = KALMAN_MODAL_ACCEL_NOISE, meas_noise="auto",
-                   max_substep: float = 25e-6) -> _MethodOutput:
+                   max_substep: float | None = None) -> _MethodOutput:
     from . import sampled as S
 
     nom = ctx.nominal
@@ -240,7 +260,7 @@ def _method_kalman(ctx: _Context, *, accel_noise: float | None = None,
 def _method_smo(ctx: _Context, *, bandwidth="auto", meas_noise="auto",
                 accel_noise: float | None = None,
                 modal_accel_noise: float = KALMAN_MODAL_ACCEL_NOISE,
-                max_substep: float = 25e-6, **options) -> _MethodOutput:
+                max_substep: float | None = None, **options) -> _MethodOutput:
     from . import sampled as S
 
     nom = ctx.nominal
@@ -320,8 +340,12 @@ def cycle_table(theta, t, torque, displacement: float) -> dict[str, np.ndarray]:
     torque = np.asarray(torque, dtype=float)
     out = {k: [] for k in ("cycle", "t_start", "t_end", "T_f_mean", "fmep")}
     if theta.size >= 2 and np.all(np.diff(theta) > 0):
-        k_first = math.ceil(theta[0] / FOUR_PI - 1e-12)
-        k_last = math.floor(theta[-1] / FOUR_PI + 1e-12) - 1
+        # a boundary within half a row of the first or last row counts as
+        # reached (a record starting at y1 = 0 has an estimated theta of a
+        # few 1e-5 rad there); the torque there is the end row's
+        tol = 0.5 * float(np.median(np.diff(theta))) / FOUR_PI
+        k_first = math.ceil(theta[0] / FOUR_PI - tol)
+        k_last = math.floor(theta[-1] / FOUR_PI + tol) - 1
         for k in range(k_first, k_last + 1):
             a, b = FOUR_PI * k, FOUR_PI * (k + 1)
             inside = (theta > a) & (theta < b)
@@ -522,7 +546,11 @@ def estimate(record, params: EngineParameters, *, method: str = DEFAULT_METHOD,
     wall = time.perf_counter()
     ctx = _Context(t, y, p_cyl - params.crankcase_pressure, t_load, params,
                    float(nominal_factor), progress)
-    out = spec.function(ctx, **options)
+    # one BLAS thread: the gain designs solve hundreds of 3 x 3 Riccati
+    # equations, each 20-50 times slower with OpenBLAS threads spinning on a
+    # busy 2-core machine (measured: 23 ms a triangular solve)
+    with threadpool_limits(limits=1, user_api="blas"):
+        out = spec.function(ctx, **options)
     tab = _p_omega(params)
     tfe = np.asarray(tab(out.theta, out.theta_dot, out.theta_ddot, ctx.p_gas, ctx.t_load))
     diag = dict(out.diagnostics)

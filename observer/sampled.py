@@ -50,7 +50,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import expm, solve_discrete_are
+from scipy.linalg import expm
 from scipy.signal import place_poles
 
 from . import kernels as _kernels
@@ -110,15 +110,23 @@ def _cd_gain_row(gT, gL, dt, out):
 
 
 @kernel()
-def _cd_run(x, d, t, z, pg, tl, t_prev, p_prev, l_prev, started, max_substep, P, C, gT, gL,
-            phi, W, g, xs, ds, acc, innov, sat_frac):
+def _cd_run(x, d, t, y, cinv, pg, tl, t_prev, p_prev, l_prev, started, max_substep, P, C, gT,
+            gL, phi, W, g, xs, ds, acc, innov, sat_frac):
     """The estimator over samples: x (2n,), d (n,) advanced in place; per
     sample k: xs[k] (corrected state), ds[k], acc[k] (f(x+) + d, rad/s^2),
-    innov[k] (z - x before the correction), sat_frac[k] (channels outside
-    their boundary layer, 0..1). g: (6n,) scratch for the gain row.
+    innov[k] (z - x before the correction, z = Cbar^-1 y[k] with cinv the
+    (n * n,) row-major inverse, summed left to right, so that a record and
+    its samples one by one give the same bits), sat_frac[k] (channels
+    outside their boundary layer, 0..1). g: (6n,) scratch for the gain row.
     Returns (t, p_gas, t_load) of the last sample."""
     n = d.size
+    z = W[6]
     for k in range(t.size):
+        for i in range(n):
+            zi = 0.0
+            for j in range(n):
+                zi += cinv[i * n + j] * y[k, j]
+            z[i] = zi
         if started:
             dt = t[k] - t_prev
             nsub = max(1, math.ceil(dt / max_substep))
@@ -126,7 +134,7 @@ def _cd_run(x, d, t, z, pg, tl, t_prev, p_prev, l_prev, started, max_substep, P,
             _cd_gain_row(gT, gL, dt, g)
             nsat = 0
             for i in range(n):
-                e = z[k, i] - x[i]
+                e = z[i] - x[i]
                 innov[k, i] = e
                 s = 0.0
                 if phi[i] > 0.0:
@@ -144,8 +152,8 @@ def _cd_run(x, d, t, z, pg, tl, t_prev, p_prev, l_prev, started, max_substep, P,
             sat_frac[k] = nsat / n
         else:
             for i in range(n):  # start on the measurement
-                innov[k, i] = z[k, i] - x[i]
-                x[i] = z[k, i]
+                innov[k, i] = z[i] - x[i]
+                x[i] = z[i]
             sat_frac[k] = 0.0
             started = True
         nominal_rhs(x, pg[k], tl[k], P, C, W[5])
@@ -161,15 +169,19 @@ def _cd_run(x, d, t, z, pg, tl, t_prev, p_prev, l_prev, started, max_substep, P,
 
 
 # ---------------------------------------------------------------- gains
-def interval_grid(intervals, *, points: int = 24) -> np.ndarray:
+def interval_grid(intervals, *, step: float = 0.05, max_points: int = 16) -> np.ndarray:
     """A grid of sample intervals (s) spanning ``intervals`` for a gain
-    table: log-spaced, ``points`` long (one point if all are equal to 1e-9)."""
+    table: log-spaced about ``step`` (5 %) apart, 2 to ``max_points``
+    points (one if all are equal to 1e-9). The gains change smoothly with
+    the interval (roughly as a power of it), so linear interpolation over 5 %
+    is good to ~3e-4 of a gain."""
     dt = np.asarray(intervals, dtype=float)
     if dt.size == 0 or not np.all(np.isfinite(dt)) or np.any(dt <= 0):
         raise ValueError("sample intervals must be finite and > 0 s")
     lo, hi = float(dt.min()), float(dt.max())
     if hi - lo <= 1e-9 * hi:
         return np.array([hi])
+    points = int(np.clip(math.ceil(math.log(hi / lo) / math.log1p(step)) + 1, 2, max_points))
     return np.geomspace(lo, hi, points)
 
 
@@ -244,6 +256,33 @@ def _as_channels(name: str, value, n: int, *, positive: bool = True) -> np.ndarr
 MEAS_NOISE_FLOOR = 1e-9
 
 
+def _filter_dare(phi: np.ndarray, qd: np.ndarray, r2: float, *, tol: float = 1e-13,
+                 max_iter: int = 60) -> np.ndarray:
+    """A priori steady-state covariance P of the filter Riccati equation
+
+        P = Phi P Phi^T - Phi P H^T (H P H^T + r2)^-1 H P Phi^T + Qd,  H = (1, 0, 0),
+
+    by the structure-preserving doubling algorithm (quadratic convergence,
+    ~10 iterations here); for 3 x 3 channels 20-50 times cheaper than
+    scipy's generalised-eigenvalue solve_discrete_are, which it is tested
+    against."""
+    a = phi.T.copy()
+    g = np.zeros((3, 3))
+    g[0, 0] = 1.0 / r2
+    h = qd.copy()
+    eye = np.eye(3)
+    for _ in range(max_iter):
+        w = np.linalg.solve(eye + g @ h, eye)
+        a_new = a @ w @ a
+        g_new = g + a @ w @ g @ a.T
+        h_new = h + a.T @ h @ w @ a
+        done = np.max(np.abs(h_new - h)) <= tol * np.max(np.abs(h_new))
+        a, g, h = a_new, 0.5 * (g_new + g_new.T), 0.5 * (h_new + h_new.T)
+        if done:
+            return h
+    raise RuntimeError("the Kalman gain design did not converge (doubling algorithm)")
+
+
 def design_kalman(model: NominalModel, intervals, *, accel_noise, meas_noise) -> SampledGains:
     """Steady-state Kalman correction gains per channel and sample interval.
 
@@ -272,7 +311,7 @@ def design_kalman(model: NominalModel, intervals, *, accel_noise, meas_noise) ->
     for k, dt in enumerate(grid):
         for i, (a, c) in enumerate(blocks):
             phi, qd = _discretise(_channel_ct(a, c), q[i], float(dt))
-            p = solve_discrete_are(phi.T, h.T, qd, np.array([[r[i] ** 2]]))
+            p = _filter_dare(phi, qd, r[i] ** 2)
             s_var[k, i] = float((h @ p @ h.T)[0, 0]) + r[i] ** 2
             gains[k, i] = (p @ h.T).ravel() / s_var[k, i]
     design = {"method": "kalman", "accel_noise": q.tolist(), "meas_noise": r.tolist(),
@@ -358,15 +397,21 @@ class SampledDataEstimator:
     x0 : array_like, shape (2n,), optional
         Initial state; its positions are replaced by the first sample's
         measured states. Default: zero rates.
-    max_substep : float
-        Largest RK4 sub-step of the prediction, s (default 25 us: 34 steps
-        per period of the nominal model's 1.19 kHz mode).
+    max_substep : float, optional
+        Largest RK4 sub-step of the prediction, s. Default 1 / omega_max of
+        the nominal model's fastest mode (omega h <= 1, well inside RK4's
+        stability region; 134 us for the 1.19 kHz mode: one step a sample at
+        1 deg and 1432 rpm). Finer steps moved eps_fe in the 4th digit
+        (kalman, 20 %-low nominal, ideal rows: 0.0786 against 0.0787 with
+        25 us steps at 0.95 deg per row, case 2; 0.0479 against 0.0480 at
+        0.9 deg, case 1), as the correction at every sample absorbs the
+        prediction's error.
     """
 
     name = "sampled"
 
     def __init__(self, model: NominalModel, gains: SampledGains, x0=None, *,
-                 max_substep: float = 25e-6) -> None:
+                 max_substep: float | None = None) -> None:
         n = model.n_modes + 1
         self.model = model
         self.gains = gains
@@ -375,6 +420,8 @@ class SampledDataEstimator:
         if x0.shape != (2 * n,) or not np.all(np.isfinite(x0)):
             raise ValueError(f"x0 must be {2 * n} finite numbers (positions and rates), got "
                              f"{x0!r}")
+        if max_substep is None:
+            max_substep = 1.0 / float(np.max(model.modal.omega))
         if not (math.isfinite(max_substep) and max_substep > 0):
             raise ValueError(f"max_substep must be > 0 s, got {max_substep!r}")
         if gains.correction.shape[1] != n:
@@ -389,9 +436,9 @@ class SampledDataEstimator:
         self._P, self._C = model.kernel_constants()
         self._gT, self._gL = gains.table()
         self._phi = np.ascontiguousarray(gains.boundary_layer, dtype=float)
-        self._W = np.zeros((6, 2 * n))
+        self._W = np.zeros((7, 2 * n))
         self._g = np.zeros(6 * n)
-        self._cinv = np.asarray(model._cbar_inv, dtype=float)
+        self._cinv = np.ascontiguousarray(model._cbar_inv, dtype=float)
         self.backend = "numba" if _kernels.numba_available() else "python"
 
     @property
@@ -436,13 +483,14 @@ class SampledDataEstimator:
             k = int(np.argmax(dts <= 0)) + 1
             raise ValueError(f"samples must come in increasing time: t[{k}] = {t[k]!r} after "
                              f"{t[k - 1]!r}")
-        z = np.ascontiguousarray(self.measured_states(y))
+        y = np.ascontiguousarray(y)
         nr = t.size
         xs, ds = np.zeros((nr, 2 * n)), np.zeros((nr, n))
         acc, innov, sat = np.zeros((nr, n)), np.zeros((nr, n)), np.zeros(nr)
         started = self.t is not None
         t_prev = self.t if started else 0.0
-        out = self._run(self.x, self.d, t, z, pg, tl, t_prev, self._p, self._l, started,
+        out = self._run(self.x, self.d, t, y, self._cinv.ravel(), pg, tl, t_prev, self._p,
+                        self._l, started,
                         self.max_substep, self._P, self._C, self._gT, self._gL, self._phi,
                         self._W, self._g, xs, ds, acc, innov, sat)
         if nr:

@@ -1,0 +1,279 @@
+"""Friction from bench records (issue 10): the sampled-data estimators and estimate().
+
+The records come from the elastic plant through the acquisition model
+(crank_slider.acquisition); estimate() sees the bench record only, and the
+truth is read afterwards, by observer.metrics.compare. eps_fe =
+RMS(T_fe - T_fa) / RMS(T_fa) over the last complete engine cycle, with the
+paper's 20 %-low nominal model (nominal_factor = 0.8).
+
+The bounds are the issue's targets. The plant runs here are two engine
+cycles long (the issue's cases run four; the record starts 5 deg before
+gas-exchange TDC from zero elastic deflection, so its second cycle is past
+the start-up ringing of the stiff modes).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from crank_slider import CrankSlider, EngineParameters, FrictionParameters
+from crank_slider.acquisition import AcquisitionSettings, acquire, simulate_bench
+from crank_slider.records import BenchRecord
+from observer import sampled as S
+from observer.metrics import compare
+from observer.nominal import NominalModel
+from observer.pipeline import (
+    METHODS,
+    EstimationError,
+    cycle_table,
+    estimate,
+    finite_difference_derivatives,
+)
+
+P0 = EngineParameters.default()
+RPM = math.pi / 30
+
+
+class _Run:
+    def __init__(self, rpm, load, cycles=2):
+        self.plant = CrankSlider(P0)
+        self.rpm, self.load, self.cycles = rpm, load, cycles
+        _, _, self.sim = simulate_bench(P0, rpm=rpm, load=load, cycles=cycles,
+                                        settings=AcquisitionSettings.ideal(1.0),
+                                        plant=self.plant)
+
+    def record(self, settings):
+        return acquire(self.sim, settings, gas="default", load=self.load, cycles=self.cycles,
+                       plant=self.plant)
+
+
+@pytest.fixture(scope="module")
+def run2():
+    # case 2's speed and load (1432 rpm, 31 N m)
+    return _Run(150.0 / RPM, 31.0)
+
+
+def _eps(rec, truth, method="kalman", **kw):
+    res = estimate(rec, P0, method=method, nominal_factor=0.8, **kw)
+    return compare(res, truth, P0)["eps_fe"], res
+
+
+# ------------------------------------------------------------ pieces
+def test_finite_differences_exact_on_a_quadratic():
+    # three-point differences on a non-uniform grid are exact for a
+    # quadratic (to round-off, 1e-9 of the values)
+    rng = np.random.default_rng(1)
+    t = np.cumsum(rng.uniform(1e-4, 2e-4, 50))
+    x = 3.0 + 150.0 * t + 0.5 * 1e3 * t**2
+    xd, xdd = finite_difference_derivatives(t, x)
+    assert np.allclose(xd, 150.0 + 1e3 * t, rtol=1e-9, atol=1e-9)
+    assert np.allclose(xdd, 1e3, rtol=1e-6)
+
+
+def test_cycle_table_on_a_known_torque():
+    # T = -10 + 5 sin(theta) N m over 3.5 cycles at 100 rad/s: 3 complete
+    # cycles of mean -10 N m (the sine integrates to 0 over 4 pi; trapezoid
+    # on 0.1 deg rows: 1e-9), FMEP = 4 pi 10 / V_d
+    th = np.arange(0.5, 3.5 * 4 * np.pi, math.radians(0.1))
+    t = th / 100.0
+    c = cycle_table(th, t, -10 + 5 * np.sin(th), P0.displacement)
+    assert list(c["cycle"]) == [1, 2]  # cycle 0 starts before theta = 0.5: partial
+    assert np.allclose(c["T_f_mean"], -10.0, atol=1e-6)
+    assert np.allclose(c["fmep"], 4 * np.pi * 10 / P0.displacement / 1e5, rtol=1e-6)
+    assert np.allclose(c["t_start"], 4 * np.pi * c["cycle"] / 100.0, rtol=1e-9)
+
+
+def test_kalman_gain_is_the_riccati_solution():
+    # the steady-state gain against an independent fixed-point iteration of
+    # the Riccati recursion on the same discretised channel (1e-6 relative)
+    nom = NominalModel(P0, factor=0.8)
+    dt = 1.2e-4
+    g = S.design_kalman(nom, np.array([dt]), accel_noise=1e6, meas_noise=1e-7)
+    a, c = S._channel_blocks(nom)[1]
+    phi, qd = S._discretise(S._channel_ct(a, c), 1e6, dt)
+    h = np.array([[1.0, 0.0, 0.0]])
+    p = np.eye(3) * 1e-6
+    for _ in range(20000):
+        k = p @ h.T / (h @ p @ h.T + 1e-14)
+        p = phi @ (np.eye(3) - k @ h) @ p @ phi.T + qd
+    k = (p @ h.T / (h @ p @ h.T + 1e-14)).ravel()
+    assert np.allclose(g.correction[0, 1], k, rtol=1e-6)
+    # the Van Loan discretisation against a direct quadrature of
+    # int_0^T e^(As) G q G^T e^(A^T s) ds (Simpson, 2001 points)
+    from scipy.linalg import expm
+
+    ac = S._channel_ct(a, c)
+    ss = np.linspace(0, dt, 2001)
+    vals = np.array([expm(ac * s_)[:, 2:3] @ expm(ac * s_)[:, 2:3].T * 1e6 for s_ in ss])
+    from scipy.integrate import simpson
+
+    assert np.allclose(qd, simpson(vals, x=ss, axis=0), rtol=1e-8, atol=1e-30)
+
+
+def test_noise_estimate_recovers_white_noise_on_a_straight_line():
+    # a record of pure rotation at 150 rad/s plus white noise on z: the
+    # noise estimated from the innovations is the noise put in (20 %: 3000
+    # samples and the model's own error is zero here)
+    nom = NominalModel(P0, factor=1.0)
+    rng = np.random.default_rng(7)
+    dt = 1.16e-4
+    t = np.arange(3000) * dt
+    z = np.column_stack([150.0 * t, np.zeros_like(t), np.zeros_like(t)])
+    sigma = np.array([3e-7, 2e-6, 5e-7])
+    y = (z + rng.normal(size=z.shape) * sigma) @ nom.cbar.T
+    g = S.design_kalman(nom, np.array([dt]), accel_noise=1e6, meas_noise=S.MEAS_NOISE_FLOOR)
+    x0 = np.zeros(6)
+    x0[3] = 150.0
+    r = S.KalmanObserver(nom, g, x0).run(t, y, 0.0, 0.0)
+    got = S.noise_from_innovations(nom, g, dt, r.innovation[100:])
+    assert np.allclose(got, sigma, rtol=0.2)
+
+
+def test_step_and_run_agree(run2):
+    # the on-line step() and the record-wide run() are the same computation,
+    # to the bit
+    rec, _ = run2.record(AcquisitionSettings.ideal(1.0))
+    nom = NominalModel(P0, factor=0.8)
+    t = rec.t[:400]
+    y = np.column_stack([rec.y1, rec.y2, rec.y3])[:400]
+    pg = rec.p_cyl[:400] - P0.crankcase_pressure
+    g = S.design_kalman(nom, S.interval_grid(np.diff(t)), accel_noise=1e6, meas_noise=1e-8)
+    x0 = np.zeros(6)
+    x0[3] = 150.0
+    a = S.KalmanObserver(nom, g, x0)
+    ra = a.run(t, y, pg, 31.0)
+    b = S.KalmanObserver(nom, g, x0)
+    xs = np.array([b.step(t[k], y[k], pg[k], 31.0) for k in range(t.size)])
+    assert np.array_equal(xs, ra.x)
+    assert np.array_equal(b.acceleration, ra.acceleration[-1])
+    # compiled and pure Python: the same operations (1e-12 relative)
+    if a.backend == "numba":
+        c = S.KalmanObserver(nom, g, x0)
+        c.backend = "python"
+        rc = c.run(t, y, pg, 31.0)
+        assert np.allclose(rc.x, ra.x, rtol=1e-12, atol=0)
+        assert np.allclose(rc.acceleration, ra.acceleration, rtol=1e-9, atol=1e-6)
+
+
+# ------------------------------------------------------------ accuracy
+def test_ideal_one_degree_case2(run2):
+    # issue 10: ideal sensors, 1 deg per row: eps_fe <= 0.10 (kalman, the
+    # default); the sample-aware smo within 1.5 times it
+    rec, truth = run2.record(AcquisitionSettings.ideal(1.0))
+    e_k, res = _eps(rec, truth)
+    assert res.method == "kalman" == estimate.__kwdefaults__["method"]
+    assert e_k <= 0.10
+    e_s, _ = _eps(rec, truth, "smo")
+    assert e_s <= 1.5 * e_k
+    # P-omega on the raw encoder is far off (the paper's Fig. 14): > 2
+    e_c, _ = _eps(rec, truth, "raw")
+    assert e_c > 2.0
+
+
+def test_realistic_bench_case2(run2):
+    # 3600-line encoders, 80 MHz edges, twist noise 1e-7 rad at 1 and 0.5
+    # deg: <= 0.45; with 0.1 deg TDC phasing and a 0.1 bar offset: <= 0.55
+    for rd in (1.0, 0.5):
+        rec, truth = run2.record(AcquisitionSettings.realistic(rd, seed=3))
+        e, res = _eps(rec, truth)
+        assert e <= 0.45, (rd, e)
+        assert not res.diagnostics["diverged"]
+    rec, truth = run2.record(AcquisitionSettings.realistic(1.0, pressure_phase_deg=0.1,
+                                                           pressure_offset_bar=0.1, seed=4))
+    e, _ = _eps(rec, truth)
+    assert e <= 0.55
+
+
+def test_fmep_per_cycle_and_mean(run2):
+    # FMEP of the estimate against that of T_fa over the complete cycle(s):
+    # within 2 % on ideal data at 1 deg (the cycle mean averages the
+    # sample-to-sample error away)
+    rec, truth = run2.record(AcquisitionSettings.ideal(1.0))
+    res = estimate(rec, P0, nominal_factor=0.8)
+    c = compare(res, truth, P0)
+    assert res.cycles["cycle"].tolist() == [0, 1]
+    assert np.allclose(res.cycles["fmep"], c["fmep_T_fa"], rtol=0.02)
+    assert res.fmep_mean > 0 and math.isfinite(res.fmep_stderr)
+
+
+# ------------------------------------------------------------ contract
+def test_estimate_reads_only_the_measured_columns(run2, tmp_path):
+    # a record loaded from a file that has only the measured columns (no
+    # truth anywhere), and the engine file with another friction model:
+    # the same T_fe to the bit
+    rec, _ = run2.record(AcquisitionSettings.ideal(1.0))
+    rec.to_csv(tmp_path / "bench.csv")
+    text = (tmp_path / "bench.csv").read_text().splitlines()[0]
+    assert text == "t [s],y1 [rad],y2 [rad],y3 [rad],p_cyl [bar],T_load [N m]"
+    loaded = BenchRecord.from_csv(tmp_path / "bench.csv")
+    a = estimate(loaded, P0, nominal_factor=0.8)
+    other = P0.replace(friction=FrictionParameters(scale=3.0))
+    b = estimate(loaded, other, nominal_factor=0.8)
+    assert np.array_equal(a.T_fe, b.T_fe)
+    assert a.settings["record"]["channels"] == ["y1", "y2", "y3"]
+
+
+def test_methods_say_what_they_need(run2):
+    rec, _ = run2.record(AcquisitionSettings.ideal(1.0))
+    one = BenchRecord(t=rec.t, y1=rec.y1, p_cyl=rec.p_cyl, source="one encoder")
+    with pytest.raises(ValueError, match=r"needs y1, y2, y3.*missing y2, y3.*'raw' needs y1"):
+        estimate(one, P0, load=31.0)
+    with pytest.raises(ValueError, match="no T_load column"):
+        estimate(one, P0, method="raw")
+    res = estimate(one, P0, method="raw", load=31.0)
+    assert res.settings["load"] == 31.0
+    with pytest.raises(ValueError, match="method must be one of"):
+        estimate(rec, P0, method="magic")
+    with pytest.raises(ValueError, match="nominal_factor must be between 0.5 and 1.5"):
+        estimate(rec, P0, nominal_factor=0.1)
+    assert set(METHODS) >= {"kalman", "smo", "raw", "modal", "smo-continuous"}
+
+
+def test_divergence_is_an_error_not_a_number(run2):
+    # the gear-end encoder 30 % fast over the second half (a data fault the
+    # other channels do not share): the estimate cannot follow the record;
+    # estimate() raises (default) or warns and flags it, with no cycle values
+    rec, _ = run2.record(AcquisitionSettings.ideal(1.0))
+    half = rec.t.size // 2
+    y1 = rec.y1.copy()
+    y1[half:] += 0.3 * (y1[half:] - y1[half])
+    bad = BenchRecord(t=rec.t, y1=y1, y2=rec.y2, y3=rec.y3, p_cyl=rec.p_cyl,
+                      t_load=rec.t_load, source="jump")
+    with pytest.raises(EstimationError, match="diverged"):
+        estimate(bad, P0)
+    with pytest.warns(UserWarning, match="diverged"):
+        res = estimate(bad, P0, on_divergence="warn")
+    assert res.diagnostics["diverged"] and res.cycles["cycle"].size == 0
+
+
+# ------------------------------------------------------------ slow: the other rows
+@pytest.mark.slow
+def test_ideal_case1_and_fine_rows():
+    # case 1 (700 rpm, 22 N m): 1 deg <= 0.10, 0.1 deg <= 0.04; case 2 at
+    # 0.1 deg <= 0.07 (issue 10)
+    r1 = _Run(73.3 / RPM, 22.0)
+    for rd, bound in ((1.0, 0.10), (0.1, 0.04)):
+        rec, truth = r1.record(AcquisitionSettings.ideal(rd))
+        assert _eps(rec, truth)[0] <= bound, rd
+    for rd in (1.0, 0.5):
+        rec, truth = r1.record(AcquisitionSettings.realistic(rd, seed=5))
+        assert _eps(rec, truth)[0] <= 0.30, rd
+    rec, truth = r1.record(AcquisitionSettings.realistic(1.0, pressure_phase_deg=0.1,
+                                                         pressure_offset_bar=0.1, seed=6))
+    assert _eps(rec, truth)[0] <= 0.40
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("rpm, load, bound", [(1000.0, 26.0, 0.45), (1200.0, 15.0, 0.45)])
+def test_realistic_between_the_cases(rpm, load, bound):
+    # other speeds and loads between the two cases: the case-2 bound (the
+    # tighter case-1 bound applies at 700 rpm only)
+    r = _Run(rpm, load)
+    rec, truth = r.record(AcquisitionSettings.realistic(1.0, seed=8))
+    e, res = _eps(rec, truth)
+    assert e <= bound
+    rec, truth = r.record(AcquisitionSettings.ideal(1.0))
+    assert _eps(rec, truth)[0] <= 0.10
