@@ -77,6 +77,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._checks import check_in_range, show_value
 from ._scalars import as_scalar
 from .errors import ParameterError
 
@@ -166,6 +167,27 @@ def _require_positive_eps(eps: float, name: str) -> float:
 # --------------------------------------------------------------------------
 
 
+# Plausible range of each constant: (low, high, unit, low excluded, high
+# excluded). Physical ones span small to large engines and cold to hot oil;
+# the numerical smoothing widths must stay small against what they smooth.
+FRICTION_RANGES: dict[str, tuple[float, float, str, bool, bool]] = {
+    "n_compression_rings": (0, 6, "-", False, False),
+    "ring_width": (0.3e-3, 6e-3, "m", False, False),
+    "ring_elastic_pressure": (0.0, 2e6, "Pa", False, False),
+    "oil_viscosity": (5e-4, 2.0, "Pa s", False, False),
+    "skirt_length": (5e-3, 0.3, "m", False, False),
+    "skirt_clearance": (2e-6, 5e-4, "m", False, False),
+    "n_valves": (0, 8, "-", False, False),
+    "valve_spring_load": (0.0, 5000.0, "N", False, False),
+    "window_width_deg": (0.0, 90.0, "deg", True, True),
+    "piston_speed_eps": (1e-5, 5.0, "m/s", False, False),
+    "crank_speed_eps": (1e-4, 50.0, "rad/s", False, False),
+    "bearing_cos_eps": (1e-5, 0.5, "-", False, False),
+    "scale": (0.0, 20.0, "-", False, False),
+}
+_COUNTS = ("n_compression_rings", "n_valves")
+
+
 @dataclass(frozen=True)
 class FrictionParameters:
     """Friction-specific constants of the Rezeka-Henein model.
@@ -212,6 +234,17 @@ class FrictionParameters:
         near ``cos(theta) = 0``).
     scale : float
         Dimensionless calibration factor [-], >= 0, multiplying every term.
+
+    Notes
+    -----
+    Plausible ranges (:data:`FRICTION_RANGES`), refused outside with a
+    one-line :class:`ParameterError` naming the field and the range:
+    n_compression_rings 0-6, ring_width 0.3-6 mm, ring_elastic_pressure
+    0-2 MPa, oil_viscosity 0.5 mPa s - 2 Pa s, skirt_length 5-300 mm,
+    skirt_clearance 2-500 um, n_valves 0-8, valve_spring_load 0-5000 N,
+    window_width_deg (0, 90) deg, piston_speed_eps 1e-5 - 5 m/s,
+    crank_speed_eps 1e-4 - 50 rad/s, bearing_cos_eps 1e-5 - 0.5, scale 0-20.
+    Text where a number is due (``scale = "2"``) is refused, not converted.
 
     Raises
     ------
@@ -260,43 +293,20 @@ class FrictionParameters:
     scale: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("n_compression_rings", "n_valves"):
+        for name, (lo, hi, unit, lo_open, hi_open) in FRICTION_RANGES.items():
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
-                raise ParameterError(f"{name} must be an integer >= 0, got {value!r}")
-        positive = (
-            ("ring_width", "m"),
-            ("oil_viscosity", "Pa s"),
-            ("skirt_length", "m"),
-            ("skirt_clearance", "m"),
-            ("window_width_deg", "deg"),
-            ("piston_speed_eps", "m/s"),
-            ("crank_speed_eps", "rad/s"),
-            ("bearing_cos_eps", "-"),
-        )
-        non_negative = (
-            ("ring_elastic_pressure", "Pa"),
-            ("valve_spring_load", "N"),
-            ("scale", "-"),
-        )
-        for names, strict in ((positive, True), (non_negative, False)):
-            for name, unit in names:
-                value = getattr(self, name)
-                allowed = "> 0" if strict else ">= 0"
-                try:
-                    number = float(value)
-                except (TypeError, ValueError):
-                    number = math.nan
-                if isinstance(value, bool) or not (
-                    math.isfinite(number) and (number > 0.0 if strict else number >= 0.0)
-                ):
-                    raise ParameterError(
-                        f"{name} [{unit}] must be finite and {allowed}, got {value!r}")
-        if self.window_width_deg >= 90.0:
-            raise ParameterError(
-                "window_width_deg [deg] must be finite, > 0 and < 90 (the "
-                f"ring window is 180 deg long), got {self.window_width_deg!r}"
-            )
+            if name in _COUNTS:
+                if isinstance(value, bool) or not isinstance(value, int | np.integer) or not (
+                        lo <= value <= hi):
+                    raise ParameterError(f"{name} [{unit}] must be an integer in [{lo}, {hi}], "
+                                         f"got {show_value(value)}")
+                object.__setattr__(self, name, int(value))
+                continue
+            check_in_range(f"{name} [{unit}]", value, lo, hi, lo_open=lo_open,
+                           hi_open=hi_open)
+            if isinstance(value, np.floating):
+                continue  # kept as given (the fast path reads them as floats)
+            object.__setattr__(self, name, float(value))
         # The validated fields as Python floats (or None), for the scalar fast
         # path of friction_components (not a field: not compared, not in repr).
         object.__setattr__(self, "_scalar", _float_fields(self))

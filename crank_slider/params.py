@@ -16,7 +16,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import tempfile
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -25,10 +24,12 @@ from typing import Any
 import numpy as np
 import tomli_w
 
+from ._checks import check_in_range, show_value
+from ._io import atomic_write_text
 from .errors import ParameterError
 from .friction import FrictionParameters
 
-__all__ = ["EngineParameters", "ParameterError"]
+__all__ = ["EngineParameters", "ParameterError", "RANGES", "ROD_RATIO_RANGE"]
 
 
 # Calibration of Table 1 for the default engine. Read in plain SI the Table 1
@@ -73,6 +74,53 @@ _LENGTHS = (
 _MASSES = ("piston_mass", "rod_mass", "density")
 _INERTIAS = ("rod_inertia_cg",)
 _STIFFNESSES = ("young_modulus",)
+
+# Plausible range of every field: (low, high, unit, low end excluded). Wide
+# enough for any single-cylinder engine this model suits (40-250 mm bore) and
+# for every parameter scaled by 0.8 or 1.2 (EngineParameters.scaled, with or
+# without geometry); narrow enough that a unit slip (a bore of 86 instead of
+# 0.086, gravity in mm/s^2, a mass in g) is refused. The table is repeated in
+# the class docstring and the README; tests/test_robustness.py draws values
+# on both sides of every limit.
+RANGES: dict[str, tuple[float, float, str, bool]] = {
+    "bore": (0.03, 0.3, "m", False),
+    "crank_radius": (0.01, 0.2, "m", False),
+    "rod_length": (0.03, 0.8, "m", False),
+    "piston_mass": (0.05, 50.0, "kg", False),
+    "rod_mass": (0.05, 50.0, "kg", False),
+    "rod_cg_from_big_end": (0.0, 0.8, "m", False),
+    "rod_inertia_cg": (1e-5, 5.0, "kg m^2", False),
+    "rod_shank_width": (0.003, 0.15, "m", False),
+    "rod_shank_depth": (0.003, 0.15, "m", False),
+    "piston_length": (0.02, 0.5, "m", False),
+    "compression_ratio": (4.0, 30.0, "", False),
+    "journal_diameter": (0.01, 0.3, "m", False),
+    "journal_length": (0.005, 0.3, "m", False),
+    "pin_diameter": (0.01, 0.3, "m", False),
+    "pin_length": (0.005, 0.3, "m", False),
+    "web_width": (0.02, 0.6, "m", False),
+    "web_thickness": (0.005, 0.2, "m", False),
+    "counterweight_radial_length": (0.005, 0.4, "m", False),
+    "counterweight_width": (0.01, 0.6, "m", False),
+    "counterweight_offset": (0.001, 0.2, "m", False),
+    "gear_overhang": (0.005, 0.4, "m", False),
+    "gear_diameter": (0.02, 0.6, "m", False),
+    "gear_thickness": (0.003, 0.2, "m", False),
+    "flywheel_overhang": (0.005, 0.5, "m", False),
+    "flywheel_diameter": (0.05, 1.5, "m", False),
+    "flywheel_thickness": (0.005, 0.3, "m", False),
+    "density": (1000.0, 20000.0, "kg/m^3", False),
+    # steel is 2.1e11; up to 100 times that is accepted for numerical
+    # "stiff shaft" comparisons (tests/test_elastic_plant.py)
+    "young_modulus": (1e10, 5e13, "Pa", False),
+    "poisson_ratio": (0.0, 0.49, "", False),
+    "structural_damping_ratio": (0.0, 0.2, "", False),
+    # both signs: a vertical engine (+), an inverted one (-), horizontal (0)
+    "gravity": (-20.0, 20.0, "m/s^2", False),
+    "crankcase_pressure": (0.0, 5e5, "Pa", False),
+}
+#: Plausible crank radius / rod length (lambda): 0.15-0.5 (real engines 0.25-0.35).
+ROD_RATIO_RANGE = (0.15, 0.5)
 
 
 @dataclass(frozen=True)
@@ -156,6 +204,48 @@ class EngineParameters:
         Pressure under the piston in Pa (1 atm).
     friction : FrictionParameters
         Constants of the Table 1 friction model.
+
+    Notes
+    -----
+    Plausible ranges (:data:`RANGES`; anything outside is refused with a
+    one-line :class:`ParameterError` naming the field and the range):
+
+    ===========================================  ================  ========
+    field                                        range             unit
+    ===========================================  ================  ========
+    bore                                         0.03 - 0.3        m
+    crank_radius                                 0.01 - 0.2        m
+    rod_length                                   0.03 - 0.8        m
+    crank_radius / rod_length                    0.15 - 0.5        -
+    piston_mass, rod_mass                        0.05 - 50         kg
+    rod_cg_from_big_end                          0 - rod_length    m
+    rod_inertia_cg                               1e-5 - 5          kg m^2
+    rod_shank_width, rod_shank_depth             0.003 - 0.15      m
+    piston_length                                0.02 - 0.5        m
+    compression_ratio                            4 - 30            -
+    journal_diameter, pin_diameter               0.01 - 0.3        m
+    journal_length, pin_length                   0.005 - 0.3       m
+    web_width (>= pin, journal diameters)        0.02 - 0.6        m
+    web_thickness                                0.005 - 0.2       m
+    counterweight_radial_length                  0.005 - 0.4       m
+    counterweight_width                          0.01 - 0.6        m
+    counterweight_offset                         0.001 - 0.2       m
+    gear_overhang                                0.005 - 0.4       m
+    gear_diameter                                0.02 - 0.6        m
+    gear_thickness                               0.003 - 0.2       m
+    flywheel_overhang                            0.005 - 0.5       m
+    flywheel_diameter                            0.05 - 1.5        m
+    flywheel_thickness                           0.005 - 0.3       m
+    density                                      1000 - 20000      kg/m^3
+    young_modulus                                1e10 - 5e13       Pa
+    poisson_ratio                                0 - 0.49          -
+    structural_damping_ratio                     0 - 0.2           -
+    gravity                                      -20 - 20          m/s^2
+    crankcase_pressure                           0 - 5e5           Pa
+    ===========================================  ================  ========
+
+    The friction constants have their own table
+    (:class:`~crank_slider.friction.FrictionParameters`).
     """
 
     bore: float = 0.086
@@ -199,46 +289,29 @@ class EngineParameters:
             if f.name == "friction":
                 if not isinstance(self.friction, FrictionParameters):
                     raise ParameterError(
-                        f"friction must be a FrictionParameters, got {type(self.friction).__name__}"
+                        f"friction must be a FrictionParameters, got {show_value(self.friction)}"
                     )
                 continue
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ParameterError(f"{f.name} must be a number, got {value!r}")
-            if not math.isfinite(value):
-                raise ParameterError(f"{f.name} must be finite, got {value!r}")
-            object.__setattr__(self, f.name, float(value))
-        positive = _LENGTHS + _MASSES + _INERTIAS + _STIFFNESSES
-        for name in positive:
-            if getattr(self, name) <= 0.0:
-                raise ParameterError(f"{name} must be > 0, got {getattr(self, name)!r}")
+            lo, hi, unit, lo_open = RANGES[f.name]
+            value = check_in_range(f.name, getattr(self, f.name), lo, hi, unit, lo_open=lo_open,
+                                   what="plausible for a single-cylinder engine")
+            object.__setattr__(self, f.name, value)
         r, l = self.crank_radius, self.rod_length
         if not l > r:
             raise ParameterError(
                 f"rod_length must be > crank_radius = {r!r} m (else the crank cannot turn), "
                 f"got {l!r}"
             )
+        lam_lo, lam_hi = ROD_RATIO_RANGE
+        if not lam_lo <= r / l <= lam_hi:
+            raise ParameterError(
+                f"crank_radius / rod_length must be in [{lam_lo:g}, {lam_hi:g}] (plausible "
+                f"crank-rod ratio), got {r / l:.4g} (crank_radius {r!r} m, rod_length {l!r} m)"
+            )
         if not 0.0 <= self.rod_cg_from_big_end <= l:
             raise ParameterError(
                 f"rod_cg_from_big_end must be in [0, rod_length = {l!r}] m, "
                 f"got {self.rod_cg_from_big_end!r}"
-            )
-        if not self.compression_ratio > 1.0:
-            raise ParameterError(
-                f"compression_ratio must be > 1, got {self.compression_ratio!r}"
-            )
-        if not -1.0 < self.poisson_ratio < 0.5:
-            raise ParameterError(
-                f"poisson_ratio must be in (-1, 0.5), got {self.poisson_ratio!r}"
-            )
-        if not 0.0 <= self.structural_damping_ratio < 1.0:
-            raise ParameterError(
-                "structural_damping_ratio must be in [0, 1), got "
-                f"{self.structural_damping_ratio!r}"
-            )
-        if self.crankcase_pressure < 0.0:
-            raise ParameterError(
-                f"crankcase_pressure must be >= 0 Pa, got {self.crankcase_pressure!r}"
             )
         if self.web_width < max(self.pin_diameter, self.journal_diameter):
             raise ParameterError(
@@ -347,7 +420,8 @@ class EngineParameters:
         if "friction" in kwargs:
             fr = kwargs["friction"]
             if not isinstance(fr, dict):
-                raise ParameterError(f"{source}: friction must be a table")
+                raise ParameterError(f"{source}: friction must be a table ([friction]), "
+                                     f"got {show_value(fr)}")
             fknown = {g.name for g in fields(FrictionParameters)}
             funknown = set(fr) - fknown
             if funknown:
@@ -358,11 +432,11 @@ class EngineParameters:
             try:
                 kwargs["friction"] = FrictionParameters(**fr)
             except (TypeError, ValueError) as exc:
-                raise ParameterError(f"{source}: friction: {exc}") from exc
+                raise ParameterError(f"{source}: friction: {exc}") from None
         try:
             return cls(**kwargs)
         except ParameterError as exc:
-            raise ParameterError(f"{source}: {exc}") from exc
+            raise ParameterError(f"{source}: {exc}") from None
 
     @classmethod
     def from_toml(cls, path: str | os.PathLike[str]) -> EngineParameters:
@@ -372,10 +446,24 @@ class EngineParameters:
         """
         path = Path(path)
         try:
-            with path.open("rb") as fh:
-                data = tomllib.load(fh)
+            size = path.stat().st_size
+            if size > _MAX_TOML_BYTES:
+                raise ParameterError(f"{path}: {size} bytes; an engine file is at most "
+                                     f"{_MAX_TOML_BYTES} bytes")
+            raw = path.read_bytes()
+        except OSError as exc:
+            raise ParameterError(f"{path}: cannot read ({exc.strerror or exc})") from None
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise ParameterError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+        try:
+            data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
-            raise ParameterError(f"{path}: not valid TOML: {exc}") from exc
+            raise ParameterError(f"{path}: not valid TOML: {exc}") from None
+        except RecursionError:
+            raise ParameterError(f"{path}: not valid TOML: arrays or tables nested too "
+                                 "deep") from None
         return cls.from_dict(data, source=str(path))
 
     def to_toml(self, path: str | os.PathLike[str]) -> None:
@@ -389,13 +477,9 @@ class EngineParameters:
         _atomic_write_text(path, text)
 
 
+_MAX_TOML_BYTES = 1_000_000
+
+
 def _atomic_write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Kept for code that imported it: :func:`crank_slider._io.atomic_write_text`."""
+    atomic_write_text(path, text)

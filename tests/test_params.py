@@ -32,22 +32,70 @@ def test_default_engine_documented_values():
     "field, value, match",
     [
         ("rod_length", 0.030, "rod_length must be > crank_radius"),
-        ("piston_mass", -1.0, "piston_mass must be > 0"),
-        ("rod_mass", 0.0, "rod_mass must be > 0"),
-        ("rod_inertia_cg", -1e-3, "rod_inertia_cg must be > 0"),
-        ("bore", 0.0, "bore must be > 0"),
+        ("piston_mass", -1.0, r"piston_mass must be in \[0.05, 50\] kg"),
+        ("rod_mass", 0.0, r"rod_mass must be in \[0.05, 50\] kg"),
+        ("rod_inertia_cg", -1e-3, r"rod_inertia_cg must be in \[1e-05, 5\] kg m\^2"),
+        ("bore", 0.0, r"bore must be in \[0.03, 0.3\] m"),
         ("bore", float("nan"), "bore must be finite"),
         ("crank_radius", float("inf"), "crank_radius must be finite"),
         ("rod_cg_from_big_end", 0.2, r"rod_cg_from_big_end must be in \[0, rod_length"),
-        ("compression_ratio", 1.0, "compression_ratio must be > 1"),
+        ("compression_ratio", 1.0, r"compression_ratio must be in \[4, 30\]"),
         ("poisson_ratio", 0.6, "poisson_ratio"),
         ("structural_damping_ratio", 1.5, "structural_damping_ratio"),
         ("bore", "86 mm", "bore must be a number"),
+        # the issue's reproducers: valid numbers, implausible engines
+        ("bore", 1.0, r"bore must be in \[0.03, 0.3\] m"),
+        ("bore", 10.0, r"bore must be in \[0.03, 0.3\] m"),
+        ("gravity", 1e9, r"gravity must be in \[-20, 20\] m/s\^2"),
+        ("piston_mass", 1e-9, r"piston_mass must be in \[0.05, 50\] kg"),
+        ("bore", 10**400, "bore must be a number in .* got an integer of about 401 digits"),
+        ("bore", [[0.086]], "bore must be a number in .* got an array"),
     ],
 )
 def test_validation_names_field(field, value, match):
     with pytest.raises(ParameterError, match=match):
         EngineParameters(**{field: value})
+
+
+def test_plausible_values_accepted():
+    # what users and the other issues use: no gravity, the paper's 20 %-low
+    # nominal model, 20 % high, with and without geometry
+    assert EngineParameters(gravity=0.0).gravity == 0.0
+    for f in (0.8, 1.2):
+        assert P0.scaled(f).rod_mass == pytest.approx(f * P0.rod_mass, rel=1e-15)
+        assert P0.scaled(f, geometry=True).bore == pytest.approx(f * P0.bore, rel=1e-15)
+    # a 100 times stiffer shaft (a numerical comparison in test_elastic_plant)
+    assert P0.replace(young_modulus=100 * P0.young_modulus).young_modulus == 2.1e13
+
+
+def test_rod_ratio_range():
+    with pytest.raises(ParameterError, match=r"crank_radius / rod_length must be in \[0.15"):
+        P0.replace(rod_length=0.5)
+
+
+@pytest.mark.parametrize("text, match", [
+    (b"bore = " + b"9" * 400 + b"\n", "bore must be a number .*integer of about 400 digits"),
+    (b"bore = [[0.086]]\n", "bore must be a number .*an array"),
+    (b"bore = " + b"[" * 5000 + b"]" * 5000 + b"\n", "nested too deep|bore must be a number"),
+    (b"bore = 0.086\n# \xff\xfe caf\xe9\n", "not UTF-8 text"),
+    (b"[friction]\nscale = \"2\"\n", r"friction: scale \[-\] must be a number .*the text '2'"),
+    (b"friction = 3\n", "friction must be a table"),
+    (b"bore = {a = 1}\n", "bore must be a number .*a table"),
+])
+def test_toml_garbage_one_line_error_with_file_name(tmp_path, text, match):
+    bad = tmp_path / "garbage.toml"
+    bad.write_bytes(text)
+    with pytest.raises(ParameterError, match=match) as info:
+        EngineParameters.from_toml(bad)
+    msg = str(info.value)
+    assert msg.startswith(str(bad)) and "\n" not in msg and len(msg) < 400
+
+
+def test_toml_unreadable(tmp_path):
+    with pytest.raises(ParameterError, match="cannot read"):
+        EngineParameters.from_toml(tmp_path / "missing.toml")
+    with pytest.raises(ParameterError, match="cannot read"):
+        EngineParameters.from_toml(tmp_path)
 
 
 def test_toml_round_trip(tmp_path):
