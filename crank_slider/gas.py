@@ -15,8 +15,11 @@ Models
 ------
 :class:`GasPressureTable`
     A periodic table of (crank angle, absolute pressure), e.g. a measured trace
-    read from CSV, interpolated by a periodic cubic spline (value, first and
-    second derivative continuous across the wrap).
+    read from CSV, interpolated by a periodic shape-preserving cubic (PCHIP,
+    Fritsch-Carlson slopes): value and first derivative continuous across the
+    wrap, and between two adjacent rows the pressure stays within their
+    values (no overshoot). Until version 0.1 this was a C2 periodic cubic
+    spline, which overshoots at steps (a 1 -> 150 bar step went to -14 bar).
 :class:`WiebeDieselPressure`
     A built-in single-zone closed-cycle model (polytropic compression and
     expansion with Wiebe heat release) shaped like a naturally aspirated
@@ -32,7 +35,6 @@ import csv
 import functools
 import math
 import os
-import tempfile
 from bisect import bisect_right
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -41,15 +43,18 @@ from typing import Literal, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
-from scipy.interpolate import CubicSpline
+from scipy.interpolate import CubicHermiteSpline
 from scipy.optimize import brentq
 
+from ._io import atomic_open
 from ._scalars import as_scalar
+from .errors import ParameterError
 
 __all__ = [
     "CYCLE_DEG",
     "CYCLE_RAD",
     "PA_PER_BAR",
+    "PRESSURE_RANGE_PA",
     "GasModel",
     "GasPressureTable",
     "WiebeDieselPressure",
@@ -66,6 +71,10 @@ PA_PER_BAR: float = 1.0e5
 _ANGLE_HEADER = "crank_angle_deg"
 _PRESSURE_HEADERS = {"pressure_bar": PA_PER_BAR, "pressure_pa": 1.0}
 _MIN_ROWS = 8
+#: Physical range of a tabulated absolute cylinder pressure in Pa: 0.01 bar
+#: (a deep vacuum, below any throttled intake) to 500 bar (above the peak of
+#: any production diesel, about 250 bar).
+PRESSURE_RANGE_PA: tuple[float, float] = (1.0e3, 5.0e7)
 # Relative tolerance on the closing row of a closed-span table.
 _CLOSE_RTOL = 1e-9
 # An open span may leave a wrap gap (first + 720 - last) of at most this many
@@ -143,7 +152,8 @@ def pressure_difference(
     """
     pc = float(crankcase_pressure)
     if not math.isfinite(pc) or pc < 0.0:
-        raise ValueError(f"crankcase_pressure must be finite and >= 0 Pa, got {crankcase_pressure}")
+        raise ParameterError(
+            f"crankcase_pressure must be finite and >= 0 Pa, got {crankcase_pressure}")
     p = np.asarray(model(theta), dtype=float) - pc
     return _as_output(theta, p)
 
@@ -153,12 +163,48 @@ def pressure_difference(
 # ---------------------------------------------------------------------------
 
 
+def periodic_pchip_slopes(x: ArrayLike, y: ArrayLike) -> NDArray[np.float64]:
+    """Fritsch-Carlson (PCHIP) slopes of a periodic table, for monotone Hermite cubics.
+
+    At a row where the data turn (the chords on either side differ in sign,
+    or one is flat) the slope is 0; elsewhere it is the weighted harmonic
+    mean of the two chords (Fritsch and Butland 1984, as in scipy's
+    ``PchipInterpolator``), with the row before the first one being the last
+    (periodic). Each Hermite cubic is then monotone on its interval, so it
+    stays within the values of its two end rows.
+
+    Parameters
+    ----------
+    x : array_like, shape (n + 1,)
+        Strictly increasing abscissae; ``x[n] - x[0]`` is the period.
+    y : array_like, shape (n + 1,)
+        Values, ``y[n] == y[0]``.
+
+    Returns
+    -------
+    ndarray, shape (n + 1,)
+        dy/dx at each abscissa (``[n]`` equal to ``[0]``).
+    """
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    h = np.diff(x)
+    d = np.diff(y) / h
+    h_prev, d_prev = np.roll(h, 1), np.roll(d, 1)
+    w1 = 2.0 * h + h_prev
+    w2 = h + 2.0 * h_prev
+    m = np.zeros(h.size)
+    same = (d_prev * d) > 0.0
+    m[same] = (w1[same] + w2[same]) / (w1[same] / d_prev[same] + w2[same] / d[same])
+    return np.append(m, m[0])
+
+
 def _check_table(
     angle: ArrayLike,
     pressure: ArrayLike,
     label: Callable[[int], str],
     angle_name: str = "crank_angle_deg",
     pressure_name: str = "pressure_pa",
+    to_pa: float = 1.0,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], bool]:
     """Validate a (crank angle in deg, pressure in Pa) table.
 
@@ -172,6 +218,8 @@ def _check_table(
         ``label(i)`` names row ``i`` in messages (``"row 3"``, ``"line 5"``).
     angle_name, pressure_name : str
         Names of the two columns in messages.
+    to_pa : float
+        Pa per unit of `pressure` (1e5 for bar), for the physical range check.
 
     Returns
     -------
@@ -185,35 +233,39 @@ def _check_table(
     try:
         a = np.array(angle, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{angle_name} must be an array of real numbers: {exc}") from None
+        raise ParameterError(f"{angle_name} must be an array of real numbers: {exc}") from None
     try:
         p = np.array(pressure, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{pressure_name} must be an array of real numbers: {exc}") from None
+        raise ParameterError(f"{pressure_name} must be an array of real numbers: {exc}") from None
     if a.ndim != 1:
-        raise ValueError(f"{angle_name} must be 1-D, got shape {a.shape}")
+        raise ParameterError(f"{angle_name} must be 1-D, got shape {a.shape}")
     if p.ndim != 1:
-        raise ValueError(f"{pressure_name} must be 1-D, got shape {p.shape}")
+        raise ParameterError(f"{pressure_name} must be 1-D, got shape {p.shape}")
     if a.size != p.size:
-        raise ValueError(
+        raise ParameterError(
             f"{angle_name} and {pressure_name} must have the same length, got {a.size} and {p.size}"
         )
     if a.size < _MIN_ROWS:
-        raise ValueError(f"table must have at least {_MIN_ROWS} rows, got {a.size}")
+        raise ParameterError(f"table must have at least {_MIN_ROWS} rows, got {a.size}")
     for name, arr in ((angle_name, a), (pressure_name, p)):
         bad = np.flatnonzero(~np.isfinite(arr))
         if bad.size:
             i = int(bad[0])
-            raise ValueError(f"{name} must be finite, got {arr[i]} at {label(i)}")
-    bad = np.flatnonzero(p <= 0.0)
+            raise ParameterError(f"{name} must be finite, got {arr[i]} at {label(i)}")
+    lo, hi = (v / to_pa for v in PRESSURE_RANGE_PA)
+    bad = np.flatnonzero((p < lo) | (p > hi))
     if bad.size:
         i = int(bad[0])
-        raise ValueError(f"{pressure_name} must be > 0 (absolute), got {p[i]} at {label(i)}")
+        raise ParameterError(
+            f"{pressure_name} must be an absolute pressure in [{lo:g}, {hi:g}] "
+            f"({PRESSURE_RANGE_PA[0] / PA_PER_BAR:g}-{PRESSURE_RANGE_PA[1] / PA_PER_BAR:g} bar), "
+            f"got {p[i]} at {label(i)}")
     steps = np.diff(a)
     bad = np.flatnonzero(steps <= 0.0)
     if bad.size:
         i = int(bad[0]) + 1
-        raise ValueError(
+        raise ParameterError(
             f"{angle_name} must be strictly increasing, got {a[i]} at {label(i)} "
             f"after {a[i - 1]} at {label(i - 1)}"
         )
@@ -223,20 +275,20 @@ def _check_table(
     if abs(last - end) <= 1e-9 * max(1.0, abs(end)):
         # Closed span: the closing row repeats the first one.
         if abs(p[-1] - p[0]) > _CLOSE_RTOL * max(abs(p[0]), abs(p[-1])):
-            raise ValueError(
+            raise ParameterError(
                 f"table is not periodic: closed span {first}..{last} deg but {pressure_name} "
                 f"{p[-1]} at {label(a.size - 1)} differs from {p[0]} at {label(0)} "
                 f"by more than {_CLOSE_RTOL:g} relative"
             )
         return a, p, True
     if span > CYCLE_DEG:
-        raise ValueError(
+        raise ParameterError(
             f"{angle_name} span {first}..{last} deg ({span} deg) exceeds one cycle of "
             f"{CYCLE_DEG} deg; give [a, a+720) or [a, a+720]"
         )
     gap = end - last
     if gap > _MAX_WRAP_GAP_FACTOR * float(steps.max()):
-        raise ValueError(
+        raise ParameterError(
             f"{angle_name} span {first}..{last} deg ({span} deg) does not cover one cycle: "
             f"must be [a, a+720) with a wrap gap (a+720-last = {gap} deg) of at most "
             f"{_MAX_WRAP_GAP_FACTOR} times the largest spacing ({steps.max()} deg), "
@@ -249,9 +301,14 @@ def _check_table(
 class GasPressureTable:
     """Periodic table of absolute cylinder pressure against crank angle.
 
-    Interpolated by a periodic cubic spline
-    (``scipy.interpolate.CubicSpline(bc_type='periodic')``), so value, first and
-    second derivative are continuous across the wrap of the cycle.
+    Interpolated by a periodic, shape-preserving piecewise cubic (PCHIP:
+    Hermite cubics with the Fritsch-Carlson slopes of
+    :func:`periodic_pchip_slopes`, as ``scipy.interpolate.CubicHermiteSpline``
+    with periodic extrapolation). Value and first derivative are continuous,
+    across the wrap of the cycle too; the second derivative jumps at the rows.
+    Between two adjacent rows the pressure is monotone and stays within their
+    two values: no overshoot at a steep rise, no pressure below the lowest
+    row. (This replaces the C2 periodic cubic spline of earlier versions.)
 
     Parameters
     ----------
@@ -262,11 +319,13 @@ class GasPressureTable:
         ``a + 720`` (its pressure must then equal the first within 1e-9
         relative).
     pressure_pa : array_like, shape (n,)
-        Absolute cylinder pressure in Pa, finite and > 0.
+        Absolute cylinder pressure in Pa, finite, in :data:`PRESSURE_RANGE_PA`
+        (1e3-5e7 Pa, 0.01-500 bar).
 
     Raises
     ------
-    ValueError
+    ParameterError
+        (a ValueError)
         If any of the above does not hold; the message names the field, the row
         and the problem.
     """
@@ -292,7 +351,7 @@ class GasPressureTable:
         y[:n] = p[:n]
         y[n] = p[0]
         object.__setattr__(self, "_x0", x0)
-        spline = CubicSpline(x, y, bc_type="periodic")
+        spline = CubicHermiteSpline(x, y, periodic_pchip_slopes(x, y), extrapolate="periodic")
         object.__setattr__(self, "_spline", spline)
         # For the scalar fast path (_scalar_eval), as Python floats: the wrap
         # origin, the spline's breakpoints, its period x[-1] - x[0], the local
@@ -369,7 +428,7 @@ class GasPressureTable:
         return self._array_eval(theta, 0)
 
     def derivative(self, theta: ArrayLike) -> float | NDArray[np.float64]:
-        """Derivative dp/dtheta of the spline interpolant.
+        """Derivative dp/dtheta of the interpolant (continuous, piecewise quadratic).
 
         Parameters
         ----------
@@ -436,7 +495,7 @@ class GasPressureTable:
             Open-span table at angles ``720 * k / n`` deg, ``k = 0..n-1``.
         """
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < _MIN_ROWS:
-            raise ValueError(f"n must be an integer >= {_MIN_ROWS}, got {n!r}")
+            raise ParameterError(f"n must be an integer >= {_MIN_ROWS}, got {n!r}")
         deg = np.arange(int(n)) * (CYCLE_DEG / int(n))
         p = np.broadcast_to(np.asarray(model(np.deg2rad(deg)), dtype=float), deg.shape)
         return cls(deg, p)
@@ -462,7 +521,7 @@ class GasPressureTable:
 
         Raises
         ------
-        ValueError
+        ParameterError (a ValueError)
             On a missing column, an unknown header, a blank line inside the
             data, a missing, empty or non-numeric cell, a non-finite value, fewer
             than 8 rows, or any table error of the constructor; the message
@@ -472,8 +531,13 @@ class GasPressureTable:
             If the file cannot be read.
         """
         name = os.fspath(path)
-        with open(name, encoding="utf-8-sig", newline="") as f:
-            rows = list(csv.reader(f))
+        try:
+            with open(name, encoding="utf-8-sig", newline="") as f:
+                rows = list(csv.reader(f))
+        except UnicodeDecodeError as exc:
+            raise ParameterError(f"{name}: not UTF-8 text (byte {exc.start})") from None
+        except csv.Error as exc:
+            raise ParameterError(f"{name}: not a readable CSV file: {exc}") from None
 
         def blank(row: list[str]) -> bool:
             return all(not c.strip() for c in row)
@@ -482,24 +546,25 @@ class GasPressureTable:
             rows.pop()
         want = f"'{_ANGLE_HEADER}' and 'pressure_bar' or 'pressure_pa'"
         if not rows:
-            raise ValueError(f"{name}: line 1: empty file, expected a header with columns {want}")
+            raise ParameterError(
+                f"{name}: line 1: empty file, expected a header with columns {want}")
         header = [c.strip() for c in rows[0]]
         if len(header) < 2:
-            raise ValueError(
+            raise ParameterError(
                 f"{name}: line 1: missing column: header {header} has {len(header)} column(s), "
                 f"expected {want}"
             )
         if len(header) > 2:
-            raise ValueError(
+            raise ParameterError(
                 f"{name}: line 1: unknown header {header[2:]} in column(s) 3.., "
                 f"expected exactly the columns {want}"
             )
         if header[0] != _ANGLE_HEADER:
-            raise ValueError(
+            raise ParameterError(
                 f"{name}: line 1 column 1: unknown header {header[0]!r}, expected {_ANGLE_HEADER!r}"
             )
         if header[1] not in _PRESSURE_HEADERS:
-            raise ValueError(
+            raise ParameterError(
                 f"{name}: line 1 column 2: unknown header {header[1]!r}, "
                 f"expected 'pressure_bar' or 'pressure_pa'"
             )
@@ -509,9 +574,9 @@ class GasPressureTable:
         lines: list[int] = []
         for lineno, row in enumerate(rows[1:], start=2):
             if blank(row):
-                raise ValueError(f"{name}: line {lineno}: blank line inside the data")
+                raise ParameterError(f"{name}: line {lineno}: blank line inside the data")
             if len(row) != 2:
-                raise ValueError(
+                raise ParameterError(
                     f"{name}: line {lineno}: expected 2 cells ({header[0]},{header[1]}), "
                     f"got {len(row)}: {row}"
                 )
@@ -520,19 +585,20 @@ class GasPressureTable:
                 text = cell.strip()
                 where = f"{name}: line {lineno} column {col} ({colname})"
                 if not text:
-                    raise ValueError(f"{where}: empty cell (a hole in the table)")
+                    raise ParameterError(f"{where}: empty cell (a hole in the table)")
                 try:
                     v = float(text)
                 except ValueError:
-                    raise ValueError(f"{where}: {text!r} is not a number") from None
+                    raise ParameterError(f"{where}: {text!r} is not a number") from None
                 if not math.isfinite(v):
-                    raise ValueError(f"{where}: {text!r} is not finite")
+                    raise ParameterError(f"{where}: {text!r} is not finite")
                 values.append(v)
             angles.append(values[0])
             pressures.append(values[1])
             lines.append(lineno)
         if len(angles) < _MIN_ROWS:
-            raise ValueError(f"{name}: only {len(angles)} data row(s), need at least {_MIN_ROWS}")
+            raise ParameterError(
+                f"{name}: only {len(angles)} data row(s), need at least {_MIN_ROWS}")
         try:
             a, p, _ = _check_table(
                 angles,
@@ -540,17 +606,19 @@ class GasPressureTable:
                 label=lambda i: f"line {lines[i]}",
                 angle_name=header[0],
                 pressure_name=header[1],
+                to_pa=scale,
             )
         except ValueError as exc:
-            raise ValueError(f"{name}: {exc}") from None
+            raise ParameterError(f"{name}: {exc}") from None
         # Checked in the file's unit (so messages quote the file's numbers), then to Pa.
         return cls(a, p * scale)
 
     def to_csv(self, path: str | os.PathLike[str], unit: Literal["bar", "pa"] = "bar") -> None:
         """Write the table as CSV, in the format :meth:`from_csv` reads.
 
-        The file is written to a temporary file in the same folder and moved
-        into place with ``os.replace``, so no half-written file is left.
+        Written atomically (:func:`crank_slider._io.atomic_path`): a unique
+        temporary file in the same folder, fsync, rename; no half-written file
+        is left, not even on SIGINT or SIGTERM.
 
         Parameters
         ----------
@@ -562,34 +630,14 @@ class GasPressureTable:
         """
         u = unit.lower() if isinstance(unit, str) else unit
         if u not in ("bar", "pa"):
-            raise ValueError(f"unit must be 'bar' or 'pa', got {unit!r}")
+            raise ParameterError(f"unit must be 'bar' or 'pa', got {unit!r}")
         header = f"pressure_{u}"
         scale = _PRESSURE_HEADERS[header]
-        target = os.fspath(path)
-        folder = os.path.dirname(os.path.abspath(target))
-        fd, tmp = tempfile.mkstemp(
-            prefix=f".{os.path.basename(target)}.", suffix=".tmp", dir=folder
-        )
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-                w = csv.writer(f, lineterminator="\n")
-                w.writerow([_ANGLE_HEADER, header])
-                for a, p in zip(self.crank_angle_deg, self.pressure_pa, strict=True):
-                    w.writerow([repr(float(a)), repr(float(p) / scale)])
-                f.flush()
-                os.fsync(f.fileno())
-            try:
-                mode = os.stat(target).st_mode & 0o777
-            except FileNotFoundError:
-                mode = 0o644
-            os.chmod(tmp, mode)
-            os.replace(tmp, target)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except FileNotFoundError:
-                pass
-            raise
+        with atomic_open(path, "w", newline="") as f:
+            w = csv.writer(f, lineterminator="\n")
+            w.writerow([_ANGLE_HEADER, header])
+            for a, p in zip(self.crank_angle_deg, self.pressure_pa, strict=True):
+                w.writerow([repr(float(a)), repr(float(p) / scale)])
 
 
 # ---------------------------------------------------------------------------
@@ -655,9 +703,9 @@ class WiebeDieselPressure:
     `overlap_deg` centred on gas-exchange TDC (0/720 deg) to `intake_pressure`;
     intake stroke at `intake_pressure`; over the last 20 deg before IVC a blend
     onto the compression slope at IVC (zero when IVC is at BDC). The whole trace
-    is tabulated on `n_grid` equal steps and stored as a periodic cubic spline
-    (:class:`GasPressureTable`), so it is periodic with continuous value and
-    first and second derivative, and calls are fast and vectorised.
+    is tabulated on `n_grid` equal steps and stored as a periodic
+    shape-preserving cubic (:class:`GasPressureTable`), so it is periodic with
+    continuous value and first derivative, and calls are fast and vectorised.
 
     Crank angles: 0 at gas-exchange TDC, firing TDC at 360 deg, period 720 deg.
 
@@ -698,7 +746,7 @@ class WiebeDieselPressure:
         comes 25-30 deg after TDC whatever the start, and 7 MPa needs about
         1400 J, far from a measured NA diesel trace. With m < 1 the rate starts
         with an infinite slope (a premixed-like onset): dp/dtheta stays
-        continuous and the stored spline keeps d2p/dtheta2 finite.
+        continuous (the stored table's interpolant is C1).
     ivc_deg : float
         Inlet valve closing in deg of the cycle, in
         ``[overlap_deg/2 + 20, 360)``. Default 180 (BDC after intake).
@@ -720,7 +768,7 @@ class WiebeDieselPressure:
 
     Raises
     ------
-    ValueError
+    ParameterError (a ValueError)
         If a field is out of range; the message names the field and the range.
     """
 
@@ -766,21 +814,21 @@ class WiebeDieselPressure:
         ):
             v = getattr(self, f)
             if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
-                raise ValueError(f"{f} must be a finite real number, got {v!r}")
+                raise ParameterError(f"{f} must be a finite real number, got {v!r}")
             if not math.isfinite(float(v)):
-                raise ValueError(f"{f} must be finite, got {v}")
+                raise ParameterError(f"{f} must be finite, got {v}")
             object.__setattr__(self, f, float(v))
         if not isinstance(self.firing, (bool, np.bool_)):
-            raise ValueError(f"firing must be a bool, got {self.firing!r}")
+            raise ParameterError(f"firing must be a bool, got {self.firing!r}")
         object.__setattr__(self, "firing", bool(self.firing))
         n = self.n_grid
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 720:
-            raise ValueError(f"n_grid must be an integer >= 720, got {n!r}")
+            raise ParameterError(f"n_grid must be an integer >= 720, got {n!r}")
         object.__setattr__(self, "n_grid", int(n))
 
         def need(ok: bool, msg: str) -> None:
             if not ok:
-                raise ValueError(msg)
+                raise ParameterError(msg)
 
         need(self.bore > 0, f"bore must be > 0 m, got {self.bore}")
         need(self.crank_radius > 0, f"crank_radius must be > 0 m, got {self.crank_radius}")
@@ -977,7 +1025,7 @@ class WiebeDieselPressure:
         p[~closed] = po
         bad = np.flatnonzero(~(p > 0.0))
         if bad.size:
-            raise ValueError(
+            raise ParameterError(
                 f"these parameters give a non-positive pressure {p[bad[0]]} Pa at "
                 f"{deg[bad[0]]} deg; check intake_pressure, exhaust_pressure, evo_deg "
                 f"and blowdown_deg"
@@ -1007,7 +1055,7 @@ class WiebeDieselPressure:
         return self._table(theta)
 
     def derivative(self, theta: ArrayLike) -> float | NDArray[np.float64]:
-        """Derivative dp/dtheta of the stored spline.
+        """Derivative dp/dtheta of the stored table's interpolant.
 
         Parameters
         ----------

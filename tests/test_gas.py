@@ -270,11 +270,21 @@ def test_to_csv_failure_leaves_nothing_half_written(tmp_path, monkeypatch):
 
 def test_interpolation_accuracy_at_mid_nodes():
     table = smooth_table(1.0)
-    mid = (np.arange(720) + 0.5) * DEG
-    # Cubic spline error ~ 5/384 h^4 f'''' ~ 1e-5 Pa here, so 1e-6 rel has a wide margin.
-    np.testing.assert_allclose(table(mid), smooth_p(mid), rtol=1e-6)
-    # Across the wrap (719.5 deg and -0.5 deg) as well: 1e-6 rel.
-    np.testing.assert_allclose(table(-0.5 * DEG), smooth_p(-0.5 * DEG), rtol=1e-6)
+    mid_deg = np.arange(720) + 0.5
+    mid = mid_deg * DEG
+    # The shape-preserving cubic (PCHIP) is third order where the trace is
+    # monotone: error ~ h^3 |f'''| / 24 ~ 1e-2 Pa here, so 1e-6 rel (0.1-0.3
+    # Pa) has a wide margin more than 3 rows from an extremum.
+    far = (np.abs(mid_deg - 360) > 3) & (mid_deg > 3) & (mid_deg < 717)
+    np.testing.assert_allclose(table(mid[far]), smooth_p(mid[far]), rtol=1e-6)
+    # Next to an extremum (0 and 360 deg) it flattens its slopes, as it must
+    # to stay within the rows, and drops to second order: bounded there by
+    # the linear interpolant's error h^2 |f''| / 8 = 0.95 Pa (f'' = 2.5e4
+    # Pa/rad^2, h = 1 deg).
+    bound = (1 * DEG) ** 2 * 1e5 / 4 / 8
+    np.testing.assert_allclose(table(mid[~far]), smooth_p(mid[~far]), rtol=0, atol=bound)
+    # Across the wrap (719.5 deg and -0.5 deg): the same values, 1e-12 rel.
+    np.testing.assert_allclose(table(-0.5 * DEG), table(719.5 * DEG), rtol=1e-12)
 
 
 def test_closed_and_shifted_spans_agree():
@@ -384,10 +394,13 @@ def test_closed_span_end_mismatch_rejected():
         ),
         (lambda a, p: p.__setitem__(3, np.nan), r"pressure_pa must be finite.*row 3"),
         (lambda a, p: a.__setitem__(7, np.inf), r"crank_angle_deg must be finite.*row 7"),
-        (lambda a, p: p.__setitem__(2, 0.0), r"pressure_pa must be > 0.*row 2"),
-        (lambda a, p: p.__setitem__(2, -5.0), r"pressure_pa must be > 0.*row 2"),
+        (lambda a, p: p.__setitem__(2, 0.0), r"pressure_pa must be an absolute pressure in "
+         r"\[1000, 5e\+07\] \(0.01-500 bar\).*row 2"),
+        (lambda a, p: p.__setitem__(2, -5.0), r"pressure_pa must be an absolute.*row 2"),
+        # physically impossible: 5000 bar
+        (lambda a, p: p.__setitem__(2, 5e8), r"pressure_pa must be an absolute.*row 2"),
     ],
-    ids=["repeated", "decreasing", "nan-p", "inf-angle", "zero-p", "negative-p"],
+    ids=["repeated", "decreasing", "nan-p", "inf-angle", "zero-p", "negative-p", "5000-bar"],
 )
 def test_bad_arrays_rejected(mutate, match):
     a = np.arange(72) * 10.0
@@ -462,7 +475,7 @@ def _bad_csv_cases() -> list[tuple[str, list[str], str]]:
         (
             "negative-pressure",
             negative,
-            r"pressure_bar must be > 0 \(absolute\), got -1\.5 at line 4",
+            r"pressure_bar must be an absolute pressure in \[0.01, 500\] .*got -1\.5 at line 4",
         ),
         ("closed-not-periodic", closed_bad, r"not periodic: closed span 0\.0\.\.720\.0 deg"),
         ("short-span", good_csv_lines(12)[:10] + [], r"does not cover one cycle"),
@@ -632,3 +645,64 @@ def test_equal_wiebe_models_share_one_table_built_like_a_fresh_one():
     assert np.array_equal(a.table.pressure_pa, fresh.pressure_pa)
     assert np.array_equal(a.table.crank_angle_deg, fresh.crank_angle_deg)
     assert not a.table.pressure_pa.flags.writeable
+
+
+# --- shape preservation (issue 13) ------------------------------------------
+
+
+def _within_adjacent_rows(table: GasPressureTable, per_interval: int = 50) -> float:
+    """Largest excursion (Pa) of the interpolant outside its two end rows, dense check."""
+    a = np.append(table.crank_angle_deg, table.crank_angle_deg[0] + 720.0)
+    p = np.append(table.pressure_pa, table.pressure_pa[0])
+    if table._closed:
+        a, p = a[:-1], p[:-1]
+    u = np.linspace(0.0, 1.0, per_interval + 1)
+    worst = 0.0
+    for i in range(a.size - 1):
+        x = np.deg2rad(a[i] + u * (a[i + 1] - a[i]))
+        v = np.asarray(table(x))
+        lo, hi = min(p[i], p[i + 1]), max(p[i], p[i + 1])
+        worst = max(worst, float(np.max(lo - v)), float(np.max(v - hi)))
+    return worst
+
+
+def test_step_table_no_overshoot():
+    # The issue's reproducer: a 1 -> 150 bar step, valid at every row, that
+    # the C2 periodic spline took to -14 bar between rows.
+    deg = np.arange(0.0, 720.0, 10.0)
+    p = np.where((deg >= 350) & (deg < 400), 150e5, 1e5)
+    table = GasPressureTable(deg, p)
+    # Within the rows' values up to rounding: 1e-9 of the 150 bar scale.
+    assert _within_adjacent_rows(table) <= 1e-9 * 150e5
+    dense = np.asarray(table(np.linspace(0, 4 * np.pi, 20001)))
+    assert dense.min() >= 1e5 * (1 - 1e-12) and dense.max() <= 150e5 * (1 + 1e-12)
+
+
+def test_random_tables_stay_within_adjacent_rows():
+    rng = np.random.default_rng(13)
+    for _ in range(20):
+        n = int(rng.integers(8, 80))
+        deg = np.sort(rng.uniform(0, 720, n))
+        deg = np.unique(np.round(deg, 6))
+        if deg.size < 8 or 720 - deg[-1] + deg[0] > 1.5 * np.diff(deg).max():
+            continue
+        p = 10 ** rng.uniform(4, 7, deg.size)  # 0.1-100 bar, jumping
+        table = GasPressureTable(deg, p)
+        # rounding only: 1e-9 of the largest row
+        assert _within_adjacent_rows(table) <= 1e-9 * p.max()
+
+
+def test_derivative_matches_finite_differences():
+    table = WiebeDieselPressure().table
+    theta = np.linspace(0.01, 4 * np.pi - 0.01, 997)
+    h = 1e-6  # rad; central difference error ~ h^2 p''' / 6, rounding ~ eps p / h
+    fd = (np.asarray(table(theta + h)) - np.asarray(table(theta - h))) / (2 * h)
+    scale = float(np.max(np.abs(table.derivative(theta))))
+    # 1e-6 of the largest slope covers both errors (p ~ 7e6 Pa: rounding ~ 1e-3 Pa/rad)
+    np.testing.assert_allclose(table.derivative(theta), fd, rtol=0, atol=1e-6 * scale)
+    # the derivative is continuous at the rows (C1): left and right limits at
+    # every 37th row agree to 1e-7 of the largest slope
+    rows = np.deg2rad(table.crank_angle_deg[1::37])
+    e = 1e-10
+    np.testing.assert_allclose(table.derivative(rows - e), table.derivative(rows + e),
+                               rtol=0, atol=1e-7 * scale)
