@@ -44,6 +44,7 @@ __all__ = [
     "atomic_savefig",
     "atomic_write_bytes",
     "atomic_write_text",
+    "pending_signal",
     "termination_as_interrupt",
 ]
 
@@ -65,8 +66,21 @@ class OutputError(ParameterError):
     """An output path cannot be used (the message names the option and why)."""
 
 
+_RECEIVED: list[int] = []
+
+
 def _raise_interrupted(signum, frame):  # pragma: no cover - called by the OS
+    _RECEIVED.append(int(signum))
     raise Interrupted(signum)
+
+
+def pending_signal() -> int | None:
+    """The first SIGINT/SIGTERM that :func:`termination_as_interrupt` turned into an exception.
+
+    Code that catches KeyboardInterrupt to return partial results (as
+    ``simulate`` does) can hide it; a caller asks here afterwards.
+    """
+    return _RECEIVED[0] if _RECEIVED else None
 
 
 @contextlib.contextmanager

@@ -35,7 +35,6 @@ import math
 import os
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 import weakref
@@ -46,6 +45,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from . import _pin as P
+from ._io import atomic_write_text
 
 if TYPE_CHECKING:  # pragma: no cover
     from .plant import CrankSlider
@@ -81,10 +81,37 @@ _CAMERA_FIT = 0.8
 # URL. The script below, run in a child process, wraps the app's listen so
 # that it binds LOCALHOST only. The child prints its URLs on stdout.
 _SERVER_SCRIPT = r"""
+import ctypes
+import os
+import signal
 import sys
-from meshcat.servers import zmqserver
+import threading
+import time
 
 HOST = sys.argv[1]
+PARENT = int(sys.argv[2])
+
+# End with the parent, SIGKILL included: the kernel sends SIGTERM when the
+# parent dies (Linux prctl PR_SET_PDEATHSIG = 1), and a watchdog thread
+# checks the parent pid twice a second (other systems, or a parent thread
+# that ended before the process).
+try:
+    ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)
+except (OSError, AttributeError):
+    pass
+if os.getppid() != PARENT:  # the parent died before prctl took effect
+    sys.exit(0)
+
+
+def _watch_parent():
+    while os.getppid() == PARENT:
+        time.sleep(0.5)
+    os._exit(0)
+
+
+threading.Thread(target=_watch_parent, daemon=True).start()
+
+from meshcat.servers import zmqserver  # noqa: E402
 
 
 class LocalBridge(zmqserver.ZMQWebSocketBridge):
@@ -134,12 +161,14 @@ class _LocalMeshcatServer:
     Both of its sockets (ZMQ from 6000 up, HTTP from 7000 up, the first free
     ports) are bound to :data:`LOCALHOST`; see ``_SERVER_SCRIPT``. The process
     is ended by :meth:`stop`, or when this object is garbage-collected or the
-    interpreter exits.
+    interpreter exits, and it ends by itself when its parent process dies,
+    however it dies (SIGKILL included): PR_SET_PDEATHSIG on Linux and a
+    watchdog on the parent pid.
     """
 
     def __init__(self, timeout: float = 30.0) -> None:
         self.proc = subprocess.Popen(
-            [sys.executable, "-u", "-c", _SERVER_SCRIPT, LOCALHOST],
+            [sys.executable, "-u", "-c", _SERVER_SCRIPT, LOCALHOST, str(os.getpid())],
             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
             start_new_session=True)  # Ctrl-C in a notebook does not take the server down
         self._finalizer = weakref.finalize(self, _stop_process, self.proc)
@@ -443,8 +472,9 @@ class EngineViewer:
             slower. One second of animation shows ``speed`` seconds of motion.
         fps : float
             Animation frames per second of playback, in [1, 240].
-        repetitions : int
-            How many times the browser plays it on load (>= 1).
+        repetitions : int or math.inf
+            How many times the browser plays it on load (an integer >= 1, or
+            ``math.inf`` to loop for as long as the page is open).
 
         Returns
         -------
@@ -454,9 +484,11 @@ class EngineViewer:
         meshcat = _import_meshcat()
         speed = _check_real("speed", speed, 0.0, math.inf, lo_open=True)
         fps = _check_real("fps", fps, 1.0, 240.0)
-        if isinstance(repetitions, bool) or not isinstance(repetitions, int | np.integer) \
-                or repetitions < 1:
-            raise ValueError(f"repetitions must be an integer >= 1, got {repetitions!r}")
+        loop = isinstance(repetitions, float) and repetitions == math.inf
+        if not loop and (isinstance(repetitions, bool)
+                         or not isinstance(repetitions, int | np.integer) or repetitions < 1):
+            raise ValueError(f"repetitions must be an integer >= 1 or math.inf, "
+                             f"got {repetitions!r}")
         t = np.asarray(getattr(result, "t", None), dtype=float)
         qs = np.asarray(getattr(result, "q", None), dtype=float)
         nq = int(self.plant.model.nq)
@@ -485,7 +517,9 @@ class EngineViewer:
                 for name, tf, _ in self._placements(self.display_q(q)):
                     if name in moving:
                         f[name].set_transform(tf)
-        self._vis.set_animation(anim, play=True, repetitions=int(repetitions))
+        # three.js reads Infinity (msgpack float) as "loop forever"
+        self._vis.set_animation(anim, play=True,
+                                repetitions=math.inf if loop else int(repetitions))
         return anim
 
     def static_html(self) -> str:
@@ -493,24 +527,12 @@ class EngineViewer:
         return self._vis.static_html()
 
     def export_html(self, path) -> Path:
-        """Write :meth:`static_html` to ``path`` atomically (a temporary file, then rename).
+        """Write :meth:`static_html` to ``path`` atomically (:func:`crank_slider._io.atomic_path`).
 
         Returns the path written.
         """
         path = Path(path)
-        html = self.static_html()
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                fh.write(html)
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.chmod(tmp, 0o644)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        atomic_write_text(path, self.static_html())
         return path
 
     def delete_engine(self) -> None:
