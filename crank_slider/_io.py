@@ -277,6 +277,9 @@ class OutputFolder:
         except OSError as exc:
             raise OutputError(f"{option} {text}: folder {parent} is not writable "
                               f"({exc.strerror})") from None
+        umask = os.umask(0o022)
+        os.umask(umask)
+        os.chmod(self.staging, 0o777 & ~umask)  # mkdtemp made it 0700
         self._done = False
 
     def _check_target(self) -> None:
