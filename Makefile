@@ -16,7 +16,7 @@ $(VENV)/.installed: pyproject.toml
 setup: $(VENV)/.installed
 
 reproduce: $(VENV)/.installed
-	$(VENV)/bin/crank-slider reproduce --out $(OUT)
+	$(VENV)/bin/crank-slider reproduce --force --out $(OUT)
 
 test: $(VENV)/.installed
 	@if [ -f tools/install-chromium.sh ]; then bash tools/install-chromium.sh; fi
