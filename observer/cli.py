@@ -35,9 +35,13 @@ SUBCOMMANDS = [
     "observer.commands.view",
 ]
 
-_EPILOG = ("exit status: 0 done, 1 unexpected error (traceback), 2 bad input (one line), "
-           "3 the run failed physically (one line with the state), 130/143 interrupted by "
-           "SIGINT/SIGTERM (nothing written)")
+_EPILOG = """exit status:
+  0        done
+  1        an unexpected error, with its traceback (a bug)
+  2        bad input: one line naming the option or field and its range
+  3        the run failed physically (solver failure, stall, reversal, observer
+           divergence, faulty sensor data): one line with the state
+  130/143  interrupted by SIGINT/SIGTERM: nothing written"""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -48,11 +52,14 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = _Parser(prog="crank-slider", description=__doc__.splitlines()[0], epilog=_EPILOG)
+    raw = argparse.RawDescriptionHelpFormatter
+    ap = _Parser(prog="crank-slider", description=__doc__.splitlines()[0], epilog=_EPILOG,
+                 formatter_class=raw)
     sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in SUBCOMMANDS:
         mod = importlib.import_module(name)
-        p = sub.add_parser(mod.NAME, help=mod.HELP, description=mod.HELP, epilog=_EPILOG)
+        p = sub.add_parser(mod.NAME, help=mod.HELP, description=mod.HELP, epilog=_EPILOG,
+                           formatter_class=raw)
         mod.add_arguments(p)
         p.set_defaults(func=mod.run)
     return ap
