@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from crank_slider import CrankSlider, EngineParameters, simulate
+from crank_slider._io import atomic_path
 from crank_slider.gas import WiebeDieselPressure
 from crank_slider.simulate import evaluate_signals
 
@@ -83,10 +84,9 @@ class CaseResult:
         return accuracy_table(self)
 
     def save(self, path) -> None:
-        path = Path(path)
-        tmp = path.with_name(f".{path.name}.tmp.npz")
-        np.savez_compressed(tmp, t=self.t, **self.signals)
-        tmp.replace(path)
+        """Save ``t`` and the signals to an ``.npz`` file, atomically (unique temp name)."""
+        with atomic_path(Path(path)) as tmp:
+            np.savez_compressed(tmp, t=self.t, **self.signals)
 
 
 def _rms(x) -> float:
