@@ -282,6 +282,15 @@ class TestExport:
         assert {a["path"] for a in anims[0]["animations"]} >= {
             "/meshcat/engine/visuals/piston_0", "/meshcat/engine/visuals/rod_0"}
 
+    def test_animation_loops(self, viewer, half_revolution):
+        # repetitions=math.inf reaches the page as Infinity: three.js's LoopRepeat
+        # then plays for as long as the page is open
+        viewer.play(half_revolution, speed=0.1, repetitions=math.inf)
+        anims = [c for c in _commands(viewer.static_html()) if c["type"] == "set_animation"]
+        assert anims[-1]["options"]["repetitions"] == math.inf
+        with pytest.raises(ValueError, match="repetitions must be an integer >= 1 or math.inf"):
+            viewer.play(half_revolution, repetitions=0)
+
     def test_export_is_atomic(self, viewer, tmp_path, monkeypatch):
         out = tmp_path / "sub" / "engine.html"
         assert viewer.export_html(out) == out
