@@ -19,17 +19,20 @@ frozen        an encoder angle that does not change       0.5 deg         2 deg
 reversed      an encoder that turns against the engine    -               1 deg of
               (consecutive backward steps), or a whole                    rotation
               channel whose direction is opposite
-jump          the crank speed changing between two        3 %             6 %
-              5-deg windows (a step in speed or angle:
-              the speed of an engine with a flywheel
-              changes by 1-3 % over 10 deg)
+jump          the crank speed changing between two        5 %             8 %
+              5-deg windows (a step in speed or angle).   x (600 rpm /    x (600 rpm /
+              Healthy: 2.9 % at 700 rpm, 0.6 % at 1432    speed)^2        speed)^2
+              rpm (the paper's cases, firing, elastic)    below 600 rpm   below 600 rpm
 divergence    |theta_m - theta_e| after the start-up       0.01 rad        0.05 rad
               (the first 0.1 revolution), or a non-
               finite estimate
 ============  ==========================================  ==============  ==============
 
-The measured rotation is counted from the channel's own median speed. The
-start-up of a healthy run (the paper's cases: the observer starts 27 and
+The measured rotation is counted from the channel's own median speed. A
+firing engine's own speed change over a fixed crank angle grows as
+1/speed^2 (torque / inertia x angle / speed^2), hence the scaling of the
+jump levels below 600 rpm: there a 10 % jump is flagged only if it exceeds
+the scaled levels. The start-up of a healthy run (the paper's cases: the observer starts 27 and
 25 rad/s off and converges within 0.01 revolution) trips none of them;
 ``tests/test_health.py`` checks that, and that the faults are flagged.
 """
@@ -49,8 +52,9 @@ __all__ = ["Finding", "HealthReport", "HealthError", "check_channels", "check_in
 THRESHOLDS = {
     "frozen_deg": (0.5, 2.0),
     "reversed_deg": (None, 1.0),
-    "jump_fraction": (0.03, 0.06),
+    "jump_fraction": (0.05, 0.08),
     "jump_window_deg": 5.0,
+    "jump_reference_rpm": 600.0,
     "divergence_rad": (0.01, 0.05),
     "startup_rev": 0.1,
 }
@@ -204,7 +208,9 @@ def check_channels(t, y, names=("y1", "y2"), *, direction: int = 1) -> list[Find
             before = (yk[i] - yk[i - w]) / (tt[i] - tt[i - w])
             after = (yk[i + w] - yk[i]) / (tt[i + w] - tt[i])
             rel = np.abs(after - before) / abs(speed)
-            warn, err = THRESHOLDS["jump_fraction"]
+            w_ref = THRESHOLDS["jump_reference_rpm"] * math.pi / 30
+            scale = max(1.0, (w_ref / speed) ** 2)
+            warn, err = (scale * v for v in THRESHOLDS["jump_fraction"])
             for level, thr in (("error", err), ("warning", warn)):
                 hit = np.flatnonzero(rel > thr)
                 if hit.size:

@@ -87,10 +87,21 @@ def test_whole_channel_reversed(stream):
 
 def test_small_jump_is_a_warning_only(stream):
     t, y = stream
-    # a 4 % speed step: above the 3 % warning level, below the 6 % refusal level
-    found = [f for f in check_channels(t, speed_jump(t, y, 3000, 1.04))
+    # a 6.5 % speed step: above the 5 % warning level, below the 8 % refusal level
+    found = [f for f in check_channels(t, speed_jump(t, y, 3000, 1.065))
              if f.check == "jump" and f.channel == "y1"]
     assert [f.severity for f in found] == ["warning"], found
+
+
+def test_jump_levels_scale_below_600_rpm(stream):
+    t, y = stream
+    # the same stream read as if the engine turned 2.5 times slower (350 rpm < 600):
+    # the levels rise by (600 * 2.5 / 733)^2 = 4.2, so a 10 % step is not refused
+    slow = speed_jump(t, y / 2.5, 3000)
+    assert [f for f in check_channels(t, slow) if f.severity == "error"] == []
+    # at 700 rpm it is
+    assert [f.check for f in check_channels(t, speed_jump(t, y, 3000))
+            if f.severity == "error"] == ["jump", "jump"]
 
 
 def test_divergence_flagged_after_startup_only(stream):
