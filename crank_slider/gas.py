@@ -58,6 +58,7 @@ __all__ = [
     "GasModel",
     "GasPressureTable",
     "WiebeDieselPressure",
+    "periodic_pchip_slopes",
     "pressure_difference",
 ]
 

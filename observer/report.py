@@ -11,7 +11,7 @@ from crank_slider._io import atomic_savefig, atomic_write_text
 
 from .cases import FRICTION_ESTIMATES, CaseResult, accuracy_table
 
-__all__ = ["write_report", "table_markdown"]
+__all__ = ["write_report", "table_markdown", "table_html"]
 
 # (figure number, case, signal stem, label with unit)
 _STATE_FIGURES = [
