@@ -1,4 +1,4 @@
-"""crank_slider._io: atomic writes and output folders (in-process; the signal tests run processes)."""
+"""crank_slider._io: atomic writes and output folders, in-process (test_signals runs processes)."""
 
 from __future__ import annotations
 
