@@ -40,6 +40,7 @@ def simulate_record(case, *, params, cycles, progress):
     try:
         return simulate_case_plant(case, params=params, cycles=cycles, progress=progress)
     except RuntimeError as exc:  # simulate_case_plant's report of sim.success False
+        check_interrupted()  # the simulation stopped because of SIGINT / SIGTERM
         if str(exc).startswith("plant simulation failed"):
             raise RunFailed(f"case {case}: {exc}") from None
         raise
