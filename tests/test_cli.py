@@ -48,12 +48,23 @@ def test_help(sub):
     ],
 )
 def test_bad_input_one_line_exit_2(tmp_path, args, needle):
+    # in-process (the entry point itself is tested by the runs below): seconds, not minutes
+    import contextlib
+    import io
     import re
 
-    r = run(*args, "--out", str(tmp_path / "out"))
-    assert r.returncode == 2, r.stderr
-    assert re.search(needle, r.stderr), r.stderr
-    assert len(r.stderr.strip().splitlines()) == 1  # one line, no traceback
+    from observer import cli
+
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        try:
+            code = cli.main([*args, "--out", str(tmp_path / "out")])
+        except SystemExit as exc:  # argparse's own errors
+            code = exc.code
+    stderr = err.getvalue()
+    assert code == 2, stderr
+    assert re.search(needle, stderr), stderr
+    assert len(stderr.strip().splitlines()) == 1  # one line, no traceback
     assert not (tmp_path / "out").exists()  # refused before anything was written
     assert list(tmp_path.iterdir()) == []  # no staging folder left either
 
