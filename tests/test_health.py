@@ -128,18 +128,19 @@ def test_divergence_flagged_after_startup_only(stream):
 @pytest.mark.slow
 @pytest.mark.parametrize("case", [1, 2])
 def test_paper_cases_healthy_and_faults_refused(case):
-    from observer.cases import run_case, simulate_case_plant
+    from observer.cases import PlantRecord, simulate_case_plant
     from observer.commands._common import RunFailed
-    from observer.commands.observe import health_check
+    from observer.commands.observe import check_record, health_check, observe_case
 
     record = simulate_case_plant(case, cycles=1)
-    res = run_case(case, record=record)
+    res = observe_case(case, record)
     # the start-up transient and the elastic vibration of a healthy run trip nothing
     assert health_check(record, res, quiet=True).findings == []
     k = record.t.size // 3
     for fault in (frozen, sign_flip, speed_jump):
-        bad = run_case(case, record=record, y_transform=lambda t, y, f=fault: f(t, y, k))
-        with pytest.raises(RunFailed, match="health check failed"):
-            rec = type(record)(record.case, record.params, record.t,
-                               fault(record.t, record.y, k), record.p_gas, record.sim, 0.0)
-            health_check(rec, bad, quiet=True)
+        rec = PlantRecord(record.case, record.params, record.t, fault(record.t, record.y, k),
+                          record.p_gas, record.sim, 0.0)
+        # refused before the observer runs, naming the sample where the fault began
+        with pytest.raises(RunFailed, match=rf"sensor data health check failed: error: "
+                                            rf"\w+ on y1 from sample ({k - 1}|{k}|{k + 1}) "):
+            check_record(rec, quiet=True)

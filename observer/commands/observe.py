@@ -46,30 +46,57 @@ def simulate_record(case, *, params, cycles, progress):
         raise
 
 
-def health_check(record, result, *, quiet: bool = False):
-    """Check the record's encoders and the observer's innovations; warn, or refuse (exit 3).
-
-    Returns the :class:`observer.health.HealthReport`.
-    """
-    from observer.health import HealthReport, check_channels, check_innovations
-
-    s = result.signals
-    report = HealthReport()
-    report.extend(check_channels(record.t, record.y[:, :2], names=("y1", "y2")))
-    report.extend(check_innovations(result.t, s["theta_m"], s["theta_e"]))
+def _refuse_or_warn(report, case, quiet, what):
     if not quiet:
         for f in report.warnings:
-            print(f"crank-slider: warning: case {record.case}: {f}", file=sys.stderr)
+            print(f"crank-slider: warning: case {case}: {f}", file=sys.stderr)
     if report.errors:
         first = report.errors[0]
-        raise RunFailed(f"case {record.case}: observer health check failed: {first}"
-                        + (f" (and {len(report.errors) - 1} more)"
-                           if len(report.errors) > 1 else ""))
+        more = len(report.errors) - 1
+        raise RunFailed(f"case {case}: {what} health check failed: {first}"
+                        + (f" (and {more} more)" if more else ""))
     return report
 
 
-def run(args) -> int:
+def check_record(record, *, quiet: bool = False):
+    """Check a record's encoders (before the observer sees them); warn, or refuse (exit 3)."""
+    from observer.health import HealthReport, check_channels
+
+    report = HealthReport().extend(check_channels(record.t, record.y[:, :2],
+                                                  names=("y1", "y2")))
+    return _refuse_or_warn(report, record.case, quiet, "sensor data")
+
+
+def observe_case(case, record, **options):
+    """``run_case`` on a record; an observer that diverges is :class:`RunFailed` (exit 3)."""
     from observer.cases import run_case
+
+    try:
+        return run_case(case, record=record, **options)
+    except ValueError as exc:
+        # SlidingModeObserver's report of a non-finite state, and P-omega's of
+        # non-finite estimates: the observer diverged
+        if "diverged" in str(exc) or "must be finite" in str(exc):
+            raise RunFailed(f"case {case}: the observer diverged: {exc}") from None
+        raise
+
+
+def check_result(record, result, *, quiet: bool = False):
+    """Check the observer's innovations after the start-up; warn, or refuse (exit 3)."""
+    from observer.health import HealthReport, check_innovations
+
+    s = result.signals
+    report = HealthReport().extend(check_innovations(result.t, s["theta_m"], s["theta_e"]))
+    return _refuse_or_warn(report, record.case, quiet, "observer")
+
+
+def health_check(record, result, *, quiet: bool = False):
+    """Both checks (:func:`check_record`, :func:`check_result`); returns the HealthReport."""
+    report = check_record(record, quiet=quiet)
+    return report.extend(check_result(record, result, quiet=quiet).findings)
+
+
+def run(args) -> int:
     from observer.report import table_markdown, write_report
 
     params = load_params(args.params)
@@ -86,10 +113,11 @@ def run(args) -> int:
         record = simulate_record(args.case, params=params, cycles=cycles,
                                  progress=not args.quiet)
         check_interrupted()
+        check_record(record, quiet=args.quiet)
         stage(args, f"case {args.case}: observer and P-omega")
-        res = run_case(args.case, record=record, nominal_factor=factor, **gain_options)
+        res = observe_case(args.case, record, nominal_factor=factor, **gain_options)
         check_interrupted()
-        health_check(record, res, quiet=args.quiet)
+        check_result(record, res, quiet=args.quiet)
         stage(args, "writing the report")
         write_csv(out.file(f"case{args.case}.csv"), res.t, res.signals)
         write_report({args.case: res}, out.staging, area=params.piston_area)

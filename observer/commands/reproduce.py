@@ -12,7 +12,7 @@ from ._common import (
     write_csv,
     write_settings,
 )
-from .observe import health_check, simulate_record
+from .observe import check_record, check_result, observe_case, simulate_record
 from .view import animation
 
 NAME = "reproduce"
@@ -26,7 +26,7 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from observer.cases import CASES, run_case
+    from observer.cases import CASES
     from observer.report import table_markdown, write_report
 
     params = load_params(args.params)
@@ -41,13 +41,14 @@ def run(args) -> int:
             check_interrupted()
             stage(args, f"case {case}: observers and P-omega (20 %-low, exact, "
                         "linearised at the initial speed)")
-            results[case] = run_case(case, record=record)
-            health_check(record, results[case], quiet=args.quiet)
-            exact[case] = run_case(case, record=record, nominal_factor=1.0)
+            check_record(record, quiet=args.quiet)
+            results[case] = observe_case(case, record)
+            check_result(record, results[case], quiet=args.quiet)
+            exact[case] = observe_case(case, record, nominal_factor=1.0)
             # kbar placed on the nominal model linearised at the case's initial
             # speed instead of x_r = 0 (the option; both reported)
-            operating[case] = run_case(case, record=record,
-                                       linearize_at=CASES[case]["theta_dot0"])
+            operating[case] = observe_case(case, record,
+                                           linearize_at=CASES[case]["theta_dot0"])
             check_interrupted()
             write_csv(out.file(f"case{case}.csv"), results[case].t, results[case].signals)
         variants = {"T_fe (kbar linearised at the initial speed)": operating}
