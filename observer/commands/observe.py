@@ -113,18 +113,19 @@ def run(args) -> int:
         record = simulate_record(args.case, params=params, cycles=cycles,
                                  progress=not args.quiet)
         check_interrupted()
-        check_record(record, quiet=args.quiet)
+        health = check_record(record, quiet=args.quiet)
         stage(args, f"case {args.case}: observer and P-omega")
         res = observe_case(args.case, record, nominal_factor=factor, **gain_options)
         check_interrupted()
-        check_result(record, res, quiet=args.quiet)
+        health.extend(check_result(record, res, quiet=args.quiet).findings)
         stage(args, "writing the report")
         write_csv(out.file(f"case{args.case}.csv"), res.t, res.signals)
         write_report({args.case: res}, out.staging, area=params.piston_area)
         write_settings(out.file("settings.toml"), params, NAME,
                        {"case": args.case, "cycles": cycles, "nominal_factor": factor,
                         "bandwidth_rad_s": args.bandwidth, "plant": "elastic"},
-                       {"success": True, "message": "completed"})
+                       {"success": True, "message": "completed",
+                        "health_warnings": [str(f) for f in health.warnings]})
         check_interrupted()
         folder = out.commit()
     print(table_markdown({args.case: res}))
