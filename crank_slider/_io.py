@@ -77,8 +77,10 @@ def _raise_interrupted(signum, frame):  # pragma: no cover - called by the OS
 def pending_signal() -> int | None:
     """The first SIGINT/SIGTERM that :func:`termination_as_interrupt` turned into an exception.
 
-    Code that catches KeyboardInterrupt to return partial results (as
-    ``simulate`` does) can hide it; a caller asks here afterwards.
+    Counted from the start of the outermost :func:`termination_as_interrupt`
+    block that is still open. Code that catches KeyboardInterrupt to return
+    partial results (as ``simulate`` does) can hide it; a caller asks here
+    afterwards.
     """
     return _RECEIVED[0] if _RECEIVED else None
 
@@ -97,6 +99,9 @@ def termination_as_interrupt(signals=(signal.SIGTERM,)) -> Iterator[None]:
     for s in signals:
         if signal.getsignal(s) in (signal.SIG_DFL, signal.default_int_handler):
             old[s] = signal.signal(s, _raise_interrupted)
+    if old and all(h in (signal.SIG_DFL, signal.default_int_handler) for h in old.values()):
+        # the outermost scope: signals of earlier scopes (already handled) are forgotten
+        _RECEIVED.clear()
     try:
         yield
     finally:

@@ -14,6 +14,7 @@ from crank_slider._io import (
     OutputFolder,
     atomic_path,
     atomic_write_text,
+    pending_signal,
     termination_as_interrupt,
 )
 
@@ -48,6 +49,8 @@ def test_sigterm_inside_a_write_cleans_up(tmp_path):
     assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL
     with termination_as_interrupt():
         assert signal.getsignal(signal.SIGTERM) != signal.SIG_DFL
+        # a new outermost scope does not report the signal of the earlier one
+        assert pending_signal() is None
 
 
 def test_output_folder_checks(tmp_path):
