@@ -67,6 +67,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline, CubicSpline
 
+from .errors import ParameterError
 from .records import PA_PER_BAR, BenchRecord, TruthRecord
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -88,7 +89,7 @@ DENSE_DEG = 0.05
 MAX_DENSE_DEG = 0.2
 
 
-class AcquisitionError(ValueError):
+class AcquisitionError(ParameterError):
     """Bad acquisition settings or input (the message names the field and its range)."""
 
 

@@ -69,6 +69,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ._io import atomic_write_text
+from .errors import ParameterError
+
 __all__ = ["RecordError", "ColumnSpec", "COLUMNS", "TRUTH_COLUMNS", "BenchRecord",
            "TruthRecord", "write_bench_pair", "PLAUSIBLE"]
 
@@ -78,7 +81,7 @@ CYCLE_RAD = 4.0 * math.pi
 RPM = math.pi / 30.0  # rad/s per rpm
 
 
-class RecordError(ValueError):
+class RecordError(ParameterError):
     """A record or a record file is bad.
 
     The message is one line: ``"<file>: line N, column 'y1 [rad]': <what>
@@ -289,10 +292,16 @@ def _in_code_where(source: str, columns: Mapping[str, np.ndarray],
     return _Where(source, lambda i: f"row {i}", labels, dict.fromkeys(columns, 1.0))
 
 
+# units of the acquisition model's own truth extras
+_EXTRA_UNITS = {"t_edge": "s", "y1_line": "rad"}
+
+
 def _si_unit_of(name: str) -> str:
     """SI unit of an extra truth column: the simulation's signal unit, else "1"."""
     from .simulate import signal_unit
 
+    if name in _EXTRA_UNITS:
+        return _EXTRA_UNITS[name]
     try:
         return signal_unit(name) or "1"
     except KeyError:
@@ -456,20 +465,11 @@ def _csv_text(columns: Mapping[str, np.ndarray], units: Mapping[str, tuple[str, 
 
 
 def _atomic_write(path: Path, text: str) -> None:
-    """Write ``text`` to a temporary file beside ``path``, then rename it into place."""
+    """Write ``text`` to ``path`` atomically (:func:`crank_slider._io.atomic_write_text`),
+    creating its folder."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write_text(path, text)
 
 
 def _write_units(layout: Mapping[str, ColumnSpec], names) -> dict[str, tuple[str, float]]:

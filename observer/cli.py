@@ -33,6 +33,8 @@ SUBCOMMANDS = [
     "observer.commands.observe",
     "observer.commands.reproduce",
     "observer.commands.view",
+    "observer.commands.bench_data",
+    "observer.commands.estimate",
 ]
 
 _EPILOG = """exit status:

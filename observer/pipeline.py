@@ -543,6 +543,20 @@ def estimate(record, params: EngineParameters, *, method: str = DEFAULT_METHOD,
                          f"{have} (missing {', '.join(missing)}); method 'raw' needs y1 only")
     if t.size < 3:
         raise ValueError("the record needs at least 3 rows")
+    # data faults first (observer.health): a frozen, reversed or jumping
+    # encoder or a NaN is found where it begins, before any estimation
+    from .health import check_channels
+
+    enc = [c for c in ("y1", "y2") if c in y]
+    data_findings = check_channels(t, np.column_stack([y[c] for c in enc]), names=enc)
+    data_errors = [f for f in data_findings if f.severity == "error"]
+    if data_errors:
+        msg = (f"estimate ({method}): the record's data fail the health check: "
+               f"{data_errors[0]}" + (f" (and {len(data_errors) - 1} more)"
+                                      if len(data_errors) > 1 else ""))
+        if on_divergence == "raise":
+            raise EstimationError(msg)
+        warnings.warn(msg, EstimationWarning, stacklevel=2)
     wall = time.perf_counter()
     ctx = _Context(t, y, p_cyl - params.crankcase_pressure, t_load, params,
                    float(nominal_factor), progress)
@@ -554,7 +568,9 @@ def estimate(record, params: EngineParameters, *, method: str = DEFAULT_METHOD,
     tab = _p_omega(params)
     tfe = np.asarray(tab(out.theta, out.theta_dot, out.theta_ddot, ctx.p_gas, ctx.t_load))
     diag = dict(out.diagnostics)
-    problems = _check_health(out.theta, out.theta_dot, ctx, diag)
+    problems = [str(f) for f in data_errors] + _check_health(out.theta, out.theta_dot, ctx,
+                                                             diag)
+    diag["data_findings"] = [str(f) for f in data_findings]
     diverged = bool(problems)
     diag["diverged"] = diverged
     diag["warnings"] = problems
