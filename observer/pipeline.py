@@ -441,18 +441,25 @@ def _mean_stderr(v) -> tuple[float, float]:
 
 
 # ------------------------------------------------------------ estimate
-def _record_arrays(record, load):
+def _record_arrays(record, load, method: str):
     t = np.asarray(record.t, dtype=float)
     y = {"y1": np.asarray(record.y1, dtype=float)}
     for name in ("y2", "y3"):
         v = getattr(record, name, None)
         if v is not None:
             y[name] = np.asarray(v, dtype=float)
+    needs = METHODS[method].needs
+    missing = [c for c in needs if c not in y]
+    if missing:
+        have = ", ".join(sorted(y))
+        raise ValueError(f"method {method!r} needs {', '.join(needs)}; the record has "
+                         f"{have} (missing {', '.join(missing)}); method 'raw' needs y1 only")
     t_load = getattr(record, "t_load", None)
     if t_load is None:
         if load is None:
-            raise ValueError("the record has no T_load column: give load= (N m, positive "
-                             "resisting rotation)")
+            raise ValueError("the record has no T_load column: give a constant load in N m, "
+                             "positive resisting rotation (load= in Python, --load on the "
+                             "command line)")
         if not (isinstance(load, (int, float)) and math.isfinite(load)):
             raise ValueError(f"load must be a finite number of N m, got {load!r}")
         t_load = np.full(t.size, float(load))
@@ -535,12 +542,7 @@ def estimate(record, params: EngineParameters, *, method: str = DEFAULT_METHOD,
     if on_divergence not in ("raise", "warn"):
         raise ValueError(f"on_divergence must be 'raise' or 'warn', got {on_divergence!r}")
     spec = METHODS[method]
-    t, y, p_cyl, t_load = _record_arrays(record, load)
-    missing = [c for c in spec.needs if c not in y]
-    if missing:
-        have = ", ".join(sorted(y))
-        raise ValueError(f"method {method!r} needs {', '.join(spec.needs)}; the record has "
-                         f"{have} (missing {', '.join(missing)}); method 'raw' needs y1 only")
+    t, y, p_cyl, t_load = _record_arrays(record, load, method)
     if t.size < 3:
         raise ValueError("the record needs at least 3 rows")
     # data faults first (observer.health): a frozen, reversed or jumping
