@@ -51,8 +51,8 @@ def rigid_bench(tmp_path_factory):
 
 def test_help_lists_the_new_subcommands():
     r = run("--help")
-    assert "bench-data" in r.stdout and "estimate" in r.stdout
-    for sub in ("bench-data", "estimate"):
+    assert "bench-data" in r.stdout and "estimate" in r.stdout and "bench-table" in r.stdout
+    for sub in ("bench-data", "estimate", "bench-table"):
         r = run(sub, "--help")
         assert r.returncode == 0 and "usage" in r.stdout
 
@@ -177,6 +177,8 @@ def test_method_needs_and_bad_options(rigid_bench, tmp_path):
     assert code == 2 and "row_deg" in err and not (tmp_path / "o5").exists()
     code, _, err = in_process("bench-data", "--channels", "y9", "--out", str(tmp_path / "o6"))
     assert code == 2 and "--channels" in err
+    code, _, err = in_process("bench-table", "--row-deg", "2", "--out", str(tmp_path / "o7"))
+    assert code == 2 and "--row-deg" in err and not (tmp_path / "o7").exists()
 
 
 @pytest.mark.slow
