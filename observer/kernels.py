@@ -63,11 +63,10 @@ def nominal_rhs(x, p_gas, t_load, P, C, out):
     if i >= n_tab:  # phi % 2pi rounding to 2 pi
         i = n_tab - 1
     s = (u - i) * h
-    r = C[i]
-    js = ((r[0] * s + r[1]) * s + r[2]) * s + r[3]
-    djs = ((r[4] * s + r[5]) * s + r[6]) * s + r[7]
-    lever = ((r[8] * s + r[9]) * s + r[10]) * s + r[11]
-    grav = ((r[12] * s + r[13]) * s + r[14]) * s + r[15]
+    js = ((C[i, 0] * s + C[i, 1]) * s + C[i, 2]) * s + C[i, 3]
+    djs = ((C[i, 4] * s + C[i, 5]) * s + C[i, 6]) * s + C[i, 7]
+    lever = ((C[i, 8] * s + C[i, 9]) * s + C[i, 10]) * s + C[i, 11]
+    grav = ((C[i, 12] * s + C[i, 13]) * s + C[i, 14]) * s + C[i, 15]
     g = -p_gas * area * lever + grav - 0.5 * djs * phid * phid
     bu = 0.0
     bdb = 0.0
