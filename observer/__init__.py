@@ -7,11 +7,39 @@ the paper's two cases and their accuracy table, and the command line.
 """
 
 from .cases import CASES, CaseResult, accuracy_table, run_case, simulate_case_plant
+from .metrics import compare
 from .nominal import NominalModel
 from .p_omega import TabulatedPOmega, gas_torque, p_omega_friction
+from .pipeline import (
+    DEFAULT_METHOD,
+    METHODS,
+    EstimateResult,
+    EstimationError,
+    EstimationWarning,
+    estimate,
+)
+from .sampled import (
+    KalmanObserver,
+    SampledDataEstimator,
+    SampledSlidingModeObserver,
+    design_kalman,
+    design_sampled_smo,
+)
 from .smo import Estimator, ObserverGains, SlidingModeObserver, design_gains
 
 __all__ = [
+    "DEFAULT_METHOD",
+    "METHODS",
+    "EstimateResult",
+    "EstimationError",
+    "EstimationWarning",
+    "KalmanObserver",
+    "SampledDataEstimator",
+    "SampledSlidingModeObserver",
+    "compare",
+    "design_kalman",
+    "design_sampled_smo",
+    "estimate",
     "CASES",
     "CaseResult",
     "Estimator",
