@@ -101,6 +101,20 @@ def test_kalman_gain_is_the_riccati_solution():
         p = phi @ (np.eye(3) - k @ h) @ p @ phi.T + qd
     k = (p @ h.T / (h @ p @ h.T + 1e-14)).ravel()
     assert np.allclose(g.correction[0, 1], k, rtol=1e-6)
+    # the doubling solution satisfies the Riccati equation to round-off
+    # (1e-12 of each entry; scipy's solve_discrete_are left up to 8e-4 on
+    # these channels) and agrees with scipy's within that solver's own error
+    from scipy.linalg import solve_discrete_are
+
+    for (a_, c_), q_, r_ in ((S._channel_blocks(nom)[0], 1e6, 1e-9),
+                             (S._channel_blocks(nom)[2], 1e12, 1e-6)):
+        phi_, qd_ = S._discretise(S._channel_ct(a_, c_), q_, dt)
+        pp = S._filter_dare(phi_, qd_, r_**2)
+        res = (phi_ @ pp @ phi_.T - phi_ @ pp @ h.T @ h @ pp @ phi_.T
+               / float((h @ pp @ h.T)[0, 0] + r_**2) + qd_ - pp)
+        assert np.all(np.abs(res) <= 1e-12 * np.abs(pp) + 1e-300)
+        ps = solve_discrete_are(phi_.T, h.T, qd_, np.array([[r_**2]]))
+        assert np.allclose(pp[:, 0], ps[:, 0], rtol=1e-3)
     # the Van Loan discretisation against a direct quadrature of
     # int_0^T e^(As) G q G^T e^(A^T s) ds (Simpson, 2001 points)
     from scipy.linalg import expm
