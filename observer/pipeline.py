@@ -200,15 +200,18 @@ def _estimated_noise(ctx: _Context, grid, x0, accel_noise, max_substep) -> np.nd
     from . import sampled as S
 
     nom = ctx.nominal
-    # the noise estimate needs the gains at the typical interval only, and a
-    # few thousand innovations past the start (the variance to ~3 %)
-    grid = np.array([float(np.median(np.diff(ctx.t)))])
+    # a few thousand innovations past the start give the variance to ~3 %.
+    # The gains must be those of each row's own interval here too: the
+    # gains of the median interval alone, applied on a 700 rpm record whose
+    # rows on encoder edges vary in interval with the crank speed, made the
+    # estimate diverge near firing TDC (tests/test_estimate.py)
     g = S.design_kalman(nom, grid, accel_noise=accel_noise, meas_noise=S.MEAS_NOISE_FLOOR)
     k0 = max(10, ctx.t.size // 20)
     end = min(ctx.t.size, k0 + NOISE_ROWS)
     r = S.KalmanObserver(nom, g, x0, max_substep=max_substep).run(
         ctx.t[:end], ctx.y_matrix()[:end], ctx.p_gas[:end], ctx.t_load[:end])
-    return S.noise_from_innovations(nom, g, float(grid[0]), r.innovation[k0:])
+    return S.noise_from_innovations(nom, g, float(np.median(np.diff(ctx.t))),
+                                    r.innovation[k0:])
 
 
 def _meas_noise(meas_noise, n: int):
