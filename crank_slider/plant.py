@@ -43,7 +43,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from .params import EngineParameters
 
-__all__ = ["CrankSlider", "DynamicsSolution", "AssemblyError"]
+__all__ = ["CrankSlider", "DynamicsSolution", "AssemblyError", "StationKinematics", "STATIONS"]
 
 
 class AssemblyError(RuntimeError):
@@ -76,6 +76,36 @@ class DynamicsSolution:
     constraint_forces: np.ndarray
     iterations: int
     residual: float
+
+
+STATIONS = ("gear", "journal1", "journal2", "flywheel", "pin")
+_GEAR, _J1, _J2, _FLYWHEEL, _PIN = range(len(STATIONS))
+
+
+@dataclass(frozen=True)
+class StationKinematics:
+    """The sensor stations at one configuration (:meth:`CrankSlider.station_kinematics`).
+
+    Attributes
+    ----------
+    jz : ndarray, shape (5, nv)
+        Angular velocity about K (rad/s) of each station per unit joint
+        velocity, rows in the order of ``STATIONS`` (gear, journal1,
+        journal2, flywheel, pin).
+    angles : ndarray, shape (5,)
+        Absolute rotation about K of each station (rad, cumulative).
+    """
+
+    jz: np.ndarray
+    angles: np.ndarray
+
+    def angle(self, name: str) -> float:
+        """Rotation about K (rad) of station ``name``."""
+        return float(self.angles[STATIONS.index(name)])
+
+    def rate(self, name: str, v: np.ndarray) -> float:
+        """Angular velocity about K (rad/s) of station ``name`` at joint velocities v."""
+        return float(self.jz[STATIONS.index(name)] @ v)
 
 
 def _over_angles(fn: Callable[[float], float], theta: ArrayLike) -> float | np.ndarray:
@@ -171,6 +201,9 @@ class CrankSlider:
             st = dict.fromkeys(("gear", "journal1", "journal2", "flywheel", "pin"),
                                P.frame_id(m, "crank"))
         self.station_frames = st
+        self._station_ids = [st[k] for k in STATIONS]
+        self._rigid_jz = np.zeros((len(STATIONS), self.nv))
+        self._rigid_jz[:, self.i_crank] = 1.0
 
         # closure at the gudgeon pin: piston frame (I, J, K) vs the rod's small end
         kp, kd = baumgarte
@@ -624,6 +657,35 @@ class CrankSlider:
                 for name, fid in self.station_frames.items()}
 
     # ------------------------------------------------------------------ forces
+    def station_kinematics(self, q: np.ndarray) -> StationKinematics:
+        """One kinematics pass at ``q``: the stations' angles and angular-velocity rows.
+
+        Runs Pinocchio's kinematics and joint Jacobians once; the forces, the
+        gas pressure's crank angle and the sensors of the same state read
+        from the result (and from ``data``, which holds this pass afterwards:
+        frame placements at ``q``).
+
+        Parameters
+        ----------
+        q : ndarray, shape (nq,)
+            Joint positions (rad, m).
+        """
+        if not self.elastic:
+            th = float(q[self.i_crank])
+            return StationKinematics(self._rigid_jz, np.full(len(STATIONS), th))
+        m, d = self.model, self.data
+        P.joint_jacobians(m, d, q)
+        jz = np.empty((len(STATIONS), self.nv))
+        ang = np.empty(len(STATIONS))
+        root = float(q[self.i_crank])
+        c, s = math.cos(root), math.sin(root)
+        for k, fid in enumerate(self._station_ids):
+            jz[k] = P.frame_jacobian_cached(m, d, fid)[5]
+            r = d.oMf[fid].rotation
+            # rotation about K relative to the root: (Rz(root)^T R) [1, 0], [0, 0]
+            ang[k] = root + math.atan2(-s * r[0, 0] + c * r[1, 0], c * r[0, 0] + s * r[1, 0])
+        return StationKinematics(jz, ang)
+
     def throw_angle(self, q: np.ndarray) -> float:
         """Angle of the crank throw (where the piston kinematics are), rad, cumulative."""
         if not self.elastic:
@@ -632,8 +694,89 @@ class CrankSlider:
         P.update_frames(self.model, self.data)
         return self._station_angle_cached(q, self.station_frames["pin"])
 
+    def _applied_scalars(self, kin: StationKinematics, v: np.ndarray, p_gas: float,
+                         t_load: float, friction: bool
+                         ) -> tuple[FrictionComponents, float, np.ndarray]:
+        """(friction terms, piston force along I in N, torques at the stations in N m).
+
+        The one place where each applied force is put where the paper
+        applies it (eq. 6-7): gas and the ring and skirt friction on the
+        piston; load at the flywheel; valve train at the crank gear;
+        auxiliaries and loaded bearings half at each main journal.
+        """
+        p = self.params
+        v_p = float(v[self.i_piston])
+        if friction:
+            fric = friction_components(p.friction, bore=p.bore,
+                                       journal_diameter=p.journal_diameter,
+                                       crank_radius=p.crank_radius,
+                                       theta=float(kin.angles[_PIN]),
+                                       theta_dot=float(kin.jz[_PIN] @ v),
+                                       piston_velocity=v_p, pressure=p_gas)
+        else:
+            fric = _NO_FRICTION
+        f_piston = -p_gas * self._area + fric.ring_boundary + fric.ring_viscous + fric.skirt
+        half = 0.5 * (fric.auxiliaries + fric.loaded_bearings)
+        torques = np.array([fric.valve_train, half, half, -t_load, 0.0])
+        return fric, f_piston, torques
+
+    def _elastic_forces(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(spring, damping) generalized forces, shape (nv,) each (zeros if rigid)."""
+        springs = np.zeros(self.nv)
+        if not self.elastic:
+            return springs, springs.copy()
+        idx = self.elastic_joint_indices
+        springs[idx] = -self.joint_stiffness * q[idx]
+        return springs, -(self._damping @ v)
+
+    def applied_forces(self, q: np.ndarray, v: np.ndarray, p_gas: float, t_load: float, *,
+                       friction: bool = True, kinematics: StationKinematics | None = None
+                       ) -> tuple[np.ndarray, np.ndarray, FrictionComponents]:
+        """Generalized forces and the power of each force: the right-hand side's inputs.
+
+        The fast companion of :meth:`generalized_forces` (same forces, no
+        per-part vectors).
+
+        Parameters
+        ----------
+        q, v : ndarray, shape (nq,), (nv,)
+            State (rad, m; rad/s, m/s).
+        p_gas : float
+            Pressure difference across the piston in Pa.
+        t_load : float
+            Load torque in N m at the flywheel, positive resisting rotation.
+        friction : bool
+            False sets every friction term to zero.
+        kinematics : StationKinematics, optional
+            The state's :meth:`station_kinematics`, if already computed.
+
+        Returns
+        -------
+        tau : ndarray, shape (nv,)
+            Generalized forces (N m, N), gravity excluded; springs and
+            damping included.
+        power : ndarray, shape (len(WORK_NAMES),)
+            Power of each force in W, in the order of ``WORK_NAMES`` (gas,
+            load, each friction term, damping).
+        fric : FrictionComponents
+        """
+        kin = self.station_kinematics(q) if kinematics is None else kinematics
+        fric, f_piston, torques = self._applied_scalars(kin, v, p_gas, t_load, friction)
+        springs, damping = self._elastic_forces(q, v)
+        tau = springs + damping + kin.jz.T @ torques
+        tau[self.i_piston] += f_piston
+        w = kin.jz @ v
+        v_p = float(v[self.i_piston])
+        w_half = 0.5 * (w[_J1] + w[_J2])
+        power = np.array([-p_gas * self._area * v_p, -t_load * w[_FLYWHEEL],
+                          fric.ring_boundary * v_p, fric.ring_viscous * v_p, fric.skirt * v_p,
+                          fric.valve_train * w[_GEAR], fric.auxiliaries * w_half,
+                          fric.loaded_bearings * w_half, float(damping @ v)])
+        return tau, power, fric
+
     def generalized_forces(self, q: np.ndarray, v: np.ndarray, p_gas: float, t_load: float,
-                           *, friction: bool = True
+                           *, friction: bool = True,
+                           kinematics: StationKinematics | None = None
                            ) -> tuple[np.ndarray, dict[str, np.ndarray], FrictionComponents]:
         """Generalized forces (gravity excluded) and their parts.
 
@@ -648,6 +791,8 @@ class CrankSlider:
             Load torque in N m at the flywheel, positive resisting rotation.
         friction : bool
             False sets every friction term to zero.
+        kinematics : StationKinematics, optional
+            The state's :meth:`station_kinematics`, if already computed.
 
         Returns
         -------
@@ -662,51 +807,70 @@ class CrankSlider:
         fric : FrictionComponents
             The friction forces (N) and torques (N m) themselves.
         """
-        p = self.params
         nv = self.nv
-        v_p = float(v[self.i_piston])
-        if self.elastic:
-            m, d = self.model, self.data
-            P.joint_jacobians(m, d, q)
-            jz = {k: P.frame_jacobian_cached(m, d, fid)[5]
-                  for k, fid in self.station_frames.items()}
-            theta = self._station_angle_cached(q, self.station_frames["pin"])
-            theta_dot = float(jz["pin"] @ v)
-        else:
-            e = np.zeros(nv)
-            e[self.i_crank] = 1.0
-            jz = dict.fromkeys(self.station_frames, e)
-            theta = float(q[self.i_crank])
-            theta_dot = float(v[self.i_crank])
-        if friction:
-            fric = friction_components(p.friction, bore=p.bore,
-                                       journal_diameter=p.journal_diameter,
-                                       crank_radius=p.crank_radius, theta=theta,
-                                       theta_dot=theta_dot, piston_velocity=v_p, pressure=p_gas)
-        else:
-            fric = FrictionComponents(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        kin = self.station_kinematics(q) if kinematics is None else kinematics
+        fric, _, torques = self._applied_scalars(kin, v, p_gas, t_load, friction)
+        jz = kin.jz
         parts: dict[str, np.ndarray] = {}
         gas = np.zeros(nv)
         gas[self.i_piston] = -p_gas * self._area
         parts["gas"] = gas
-        parts["load"] = -t_load * jz["flywheel"]
+        parts["load"] = torques[_FLYWHEEL] * jz[_FLYWHEEL]
         for name in ("ring_boundary", "ring_viscous", "skirt"):
             f = np.zeros(nv)
             f[self.i_piston] = getattr(fric, name)
             parts[name] = f
-        parts["valve_train"] = float(fric.valve_train) * jz["gear"]
-        half = 0.5 * (jz["journal1"] + jz["journal2"])
+        parts["valve_train"] = float(fric.valve_train) * jz[_GEAR]
+        half = 0.5 * (jz[_J1] + jz[_J2])
         parts["auxiliaries"] = float(fric.auxiliaries) * half
         parts["loaded_bearings"] = float(fric.loaded_bearings) * half
         if self.elastic:
-            springs = np.zeros(nv)
-            idx = self.elastic_joint_indices
-            springs[idx] = -self.joint_stiffness * q[idx]
-            parts["springs"] = springs
-            parts["damping"] = -(self._damping @ v)
+            parts["springs"], parts["damping"] = self._elastic_forces(q, v)
         tau = sum(parts.values())
         return tau, parts, fric
 
+    # ------------------------------------------------- linearised dynamics
+    def stiffness_matrix(self) -> np.ndarray:
+        """Joint stiffness matrix K, (nv, nv), N m/rad and N/m (zeros if rigid)."""
+        k = np.zeros((self.nv, self.nv))
+        k[self.elastic_joint_indices, self.elastic_joint_indices] = self.joint_stiffness
+        return k
+
+    def damping_matrix(self) -> np.ndarray:
+        """Structural damping matrix C, (nv, nv), N m s/rad and N s/m (zeros if rigid)."""
+        return np.zeros((self.nv, self.nv)) if self._damping is None else self._damping.copy()
+
+    def constrained_inverse_mass(self, q: np.ndarray) -> np.ndarray:
+        """A = M^-1 - M^-1 G^T (G M^-1 G^T)^-1 G M^-1 at ``q``, shape (nv, nv).
+
+        The map from generalized forces to joint accelerations under the
+        closures (G the closure Jacobian): da/dtau of the constrained
+        dynamics. Its block on the independent joints is the inverse of the
+        reduced mass matrix S^T M S.
+        """
+        import scipy.linalg as sla
+
+        m = self.mass_matrix(q)
+        g = self.closure_jacobian(q)
+        c = sla.cho_factor(m)
+        mi_gt = sla.cho_solve(c, g.T)
+        schur = g @ mi_gt
+        mi = sla.cho_solve(c, np.eye(self.nv))
+        return mi - mi_gt @ np.linalg.solve(schur, mi_gt.T)
+
+    def crank_projection(self) -> tuple[np.ndarray, np.ndarray]:
+        """(indices, weights) with theta = weights @ q[indices] (rad), the rigid crank angle.
+
+        The same weights give theta_dot from v and theta_ddot from a. For
+        the elastic plant theta is the mass-weighted mean rotation of the
+        crankshaft (as :meth:`observe`); for the rigid plant the crank joint.
+        """
+        if not self.elastic:
+            return np.array([self.i_crank]), np.array([1.0])
+        return self._modes.dofs.copy(), self._p_theta.copy()
+
+
+_NO_FRICTION = FrictionComponents(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 FRICTION_TERMS = ("ring_boundary", "ring_viscous", "skirt", "valve_train", "auxiliaries",
                   "loaded_bearings")

@@ -25,15 +25,17 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.integrate import solve_ivp
+from threadpoolctl import threadpool_limits
 
+from .dynamics import WORK_NAMES, BudgetExceeded, Forcing, PlantODE
+from .integrators import Integrator, as_integrator
 from .plant import FRICTION_TERMS
 
 if TYPE_CHECKING:  # pragma: no cover
     from .plant import CrankSlider
 
 __all__ = ["simulate", "evaluate_signals", "SimulationResult", "SimulationError",
-           "signal_unit"]
+           "signal_unit", "WORK_NAMES", "MIN_SPEED_FRACTION"]
 
 LoadSpec = float | Callable[[float], float]
 
@@ -42,7 +44,6 @@ class SimulationError(ValueError):
     """Bad input to :func:`simulate` (the message names the argument)."""
 
 
-WORK_NAMES = ("gas", "load") + FRICTION_TERMS + ("damping",)
 
 # SI unit of each signal: by exact name, then by prefix (angles: theta, the
 # sensors y1..y3, the throw angle and the modal coordinates q1, q2, ... in rad)
@@ -94,7 +95,16 @@ class SimulationResult:
         ``potential_energy`` (J); ``work_<force>`` (J, work done since t0);
         ``constraint_residual`` (largest closure position error, m).
     success : bool
+        ``status >= 0``.
     message : str
+        What ended the run; for a failure, its time and state.
+    status : int
+        0 completed, 1 stopped by a terminal event, -1 solver failure, -2
+        stall or reversal of the crank, -3 budget (right-hand sides or wall
+        time) exceeded, -4 interrupted.
+    t_events, y_events : list of ndarray
+        Per event passed to :func:`simulate`: the times (k,) in s and the
+        states (k, nq + nv + len(WORK_NAMES)) of its zeros, as in ``solve_ivp``.
     stats : dict
         ``nfev``, ``njev``, ``nlu``, ``chunks``, ``max_solver_iterations`` (over
         every right-hand side, including the trial stages of rejected steps,
@@ -113,6 +123,9 @@ class SimulationResult:
     message: str
     stats: dict[str, Any] = field(default_factory=dict)
     meta: dict[str, Any] = field(default_factory=dict)
+    status: int = 0
+    t_events: list[np.ndarray] = field(default_factory=list)
+    y_events: list[np.ndarray] = field(default_factory=list)
 
     def __getattr__(self, name: str) -> np.ndarray:
         signals = self.__dict__.get("signals", {})
@@ -150,9 +163,11 @@ class SimulationResult:
             np.savez_compressed(
                 tmp, t=self.t, q=self.q, v=self.v,
                 **{f"signal__{k}": val for k, val in self.signals.items()},
+                **{f"tevent__{i}": val for i, val in enumerate(self.t_events)},
+                **{f"yevent__{i}": val for i, val in enumerate(self.y_events)},
                 header=np.array(json.dumps({"success": self.success, "message": self.message,
-                                            "stats": self.stats, "meta": self.meta},
-                                           default=str)))
+                                            "stats": self.stats, "meta": self.meta,
+                                            "status": self.status}, default=str)))
             os.replace(tmp, path)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
@@ -166,8 +181,12 @@ class SimulationResult:
         with np.load(Path(path), allow_pickle=False) as z:
             header = json.loads(str(z["header"]))
             signals = {k[len("signal__"):]: z[k] for k in z.files if k.startswith("signal__")}
+            n_ev = sum(1 for k in z.files if k.startswith("tevent__"))
             return cls(z["t"], z["q"], z["v"], signals, bool(header["success"]),
-                       header["message"], header["stats"], header["meta"])
+                       header["message"], header["stats"], header["meta"],
+                       status=int(header.get("status", 0 if header["success"] else -1)),
+                       t_events=[z[f"tevent__{i}"] for i in range(n_ev)],
+                       y_events=[z[f"yevent__{i}"] for i in range(n_ev)])
 
     def plot(self, names=("theta_dot", "T_f"), *, ax=None):
         """Plot some signals against crank angle in degrees, each labelled with
@@ -215,14 +234,37 @@ def _resolve_gas(plant: CrankSlider, gas):
     return gas
 
 
+STATUS_COMPLETED = 0
+STATUS_EVENT = 1
+STATUS_SOLVER_FAILED = -1
+STATUS_STALLED = -2
+STATUS_BUDGET = -3
+STATUS_INTERRUPTED = -4
+
+#: default of ``min_speed_fraction``: a run whose crank speed falls below this
+#: share of the initial speed has stalled (an engine does not slow to a tenth
+#: of its speed within a simulated run without something being wrong)
+MIN_SPEED_FRACTION = 0.1
+
+
+def _auto_budget(span_deg: float) -> tuple[int, float]:
+    """(max_nfev, max_wall_time in s) for a run of ``span_deg`` crank degrees at the
+    initial speed: 20,000 right-hand sides + 2,000 per degree and 60 s + 0.25 s
+    per degree (about 20 times what the elastic plant needs from a zero start)."""
+    return int(20_000 + 2_000 * span_deg), 60.0 + 0.25 * span_deg
+
+
 def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float = 0.0,
              theta_dot0: float, gas="default", load: LoadSpec = 0.0, friction: bool = True,
              t_eval: np.ndarray | None = None, output_step_deg: float = 1.0,
-             method: str | None = None, rtol: float | None = None,
+             method: str | Integrator | None = None, rtol: float | None = None,
              atol: float | None = None,
              project_every_deg: float = 30.0, progress: bool | None = None,
              state0: tuple[np.ndarray, np.ndarray] | None = None,
-             outputs: str = "all", **options) -> SimulationResult:
+             outputs: str = "all", events=None,
+             min_speed_fraction: float | None = MIN_SPEED_FRACTION,
+             max_nfev: int | str | None = "auto", max_wall_time: float | str | None = "auto",
+             **options) -> SimulationResult:
     """Simulate the plant over ``t_span``.
 
     Parameters
@@ -248,18 +290,23 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
         Apply the Table 1 friction model (switch off for energy checks).
     t_eval : ndarray, optional
         Output times in s; default every ``output_step_deg`` degrees of crank
-        angle at the initial speed.
-    method, rtol, atol, **options
-        Passed to :func:`scipy.integrate.solve_ivp`. Defaults: the plant's
-        :attr:`~crank_slider.plant.CrankSlider.default_integrator` (rigid:
-        DOP853 at rtol 1e-10; elastic: Radau at rtol 1e-6, see there why).
-        ``atol`` defaults to ``rtol`` times the state's scale, 1e-3 rad or m.
+        angle at the initial speed, and t_span[1].
+    method : str or Integrator, optional
+        A :func:`scipy.integrate.solve_ivp` method name, or any object with
+        the :class:`~crank_slider.integrators.Integrator` interface (e.g.
+        ``SolveIvp("Radau", jacobian="finite-difference")``). Default: the
+        plant's :attr:`~crank_slider.plant.CrankSlider.default_integrator`
+        (rigid: DOP853 at rtol 1e-10; elastic: Radau, see there).
+    rtol, atol, **options
+        Tolerances and options of the integrator (``**options`` go to
+        ``solve_ivp`` when ``method`` is a name). ``atol`` defaults to
+        ``rtol`` times the state's scale, 1e-3 rad or m.
     project_every_deg : float
         Crank angle between projections onto the closures (and solver
         restarts), degrees at the initial speed.
     progress : bool, optional
-        Show a progress bar (default: when the run is longer than 20 crank
-        revolutions).
+        Show a progress bar in crank degrees (default: when the run is
+        longer than 20 crank revolutions); it stays on screen at the end.
     state0 : (q, v), optional
         Initial joint state instead of (theta0, theta_dot0) with zero elastic
         deflection; it is projected onto the closures.
@@ -269,12 +316,33 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
         the gas pressure is indexed) and the works, for
         dense sensor streams; :func:`evaluate_signals` computes the rest at
         any subset of the samples afterwards.
+    events : callable or list of callables, optional
+        As in ``solve_ivp``: functions ``g(t, y)`` of the state vector
+        ``y = (q, v, works)`` with optional ``terminal`` and ``direction``
+        attributes; :mod:`crank_slider.events` builds them on crank angle
+        and speed (e.g. "N engine cycles"). Their zeros are returned in
+        ``t_events`` and ``y_events``; after a terminal event the last
+        output sample is the event state and ``status`` is 1.
+    min_speed_fraction : float or None
+        Stall guard: the run ends as a failure (``success`` False,
+        ``status`` -2) when the crank speed falls below this fraction of
+        ``|theta_dot0|`` (0: when it passes through zero, a reversal).
+        Default 0.1. None switches the guard off.
+    max_nfev, max_wall_time : int / float, "auto" or None
+        Budget guard: right-hand sides and wall-clock seconds allowed; past
+        either the run ends as a failure (``status`` -3) with what was
+        computed so far. "auto": in proportion to the span in crank degrees
+        at the initial speed, 20,000 + 2,000 per degree and 60 s + 0.25 s
+        per degree. None switches that guard off.
 
     Returns
     -------
     SimulationResult
-        On Ctrl-C the result holds what was computed so far, ``success`` is
-        False and ``message`` says so.
+        ``status``: 0 completed, 1 a terminal event, -1 the solver failed,
+        -2 stall or reversal of the crank, -3 the budget was exceeded, -4
+        interrupted (Ctrl-C; the result holds what was computed so far).
+        ``success`` is ``status >= 0``; ``message`` names the time and
+        state of a failure.
     """
     t0 = _check_float("t_span[0]", t_span[0])
     t1 = _check_float("t_span[1]", t_span[1])
@@ -289,6 +357,15 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
     project_every_deg = _check_float("project_every_deg", project_every_deg, positive=True)
     if outputs not in ("all", "sensors"):
         raise SimulationError(f"outputs must be 'all' or 'sensors', got {outputs!r}")
+    if min_speed_fraction is not None:
+        min_speed_fraction = _check_float("min_speed_fraction", min_speed_fraction)
+        if not 0.0 <= min_speed_fraction < 1.0:
+            raise SimulationError("min_speed_fraction must be in [0, 1) (a fraction of the "
+                                  f"initial speed) or None, got {min_speed_fraction!r}")
+    try:
+        integrator = as_integrator(method, options)
+    except (TypeError, ValueError) as exc:
+        raise SimulationError(str(exc)) from None
     if callable(load):
         load_fn = load
         load_desc = getattr(load, "__name__", "function of time")
@@ -298,6 +375,13 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
         load_desc = c
     gas_model = _resolve_gas(plant, gas)
     pcc = plant.params.crankcase_pressure
+    user_events = _check_events(events)
+
+    omega = abs(theta_dot0)
+    span_deg = math.degrees((t1 - t0) * omega)
+    auto_nfev, auto_wall = _auto_budget(span_deg)
+    max_nfev = _budget("max_nfev", max_nfev, auto_nfev, integer=True)
+    max_wall_time = _budget("max_wall_time", max_wall_time, auto_wall, integer=False)
 
     nq, nv = plant.nq, plant.nv
     nw = len(WORK_NAMES)
@@ -313,86 +397,143 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
     atol_vec[nq:nq + nv] = float(atol) * max(1.0, abs(theta_dot0))
     atol_vec[nq + nv:] = float(atol) * 1e3  # works in J
 
-    omega = abs(theta_dot0)
     if t_eval is None:
         dt_out = math.radians(output_step_deg) / omega
         t_eval = np.arange(t0, t1 + 0.5 * dt_out, dt_out)
         t_eval = t_eval[t_eval <= t1 + 1e-12 * max(1.0, abs(t1))]
         t_eval[-1] = min(t_eval[-1], t1)
+        if t_eval[-1] < t1 - 1e-9 * dt_out:  # the span is not a whole number of steps
+            t_eval = np.append(t_eval, t1)
     else:
         t_eval = np.asarray(t_eval, dtype=float)
         if t_eval.ndim != 1 or t_eval.size == 0 or not np.all(np.isfinite(t_eval)):
             raise SimulationError("t_eval must be a non-empty 1-D array of finite times")
         if np.any(np.diff(t_eval) <= 0) or t_eval[0] < t0 or t_eval[-1] > t1:
             raise SimulationError("t_eval must be increasing and inside t_span")
-    chunk = math.radians(project_every_deg) / omega
-    if method in ("Radau", "BDF") and "jac" not in options and "jac_sparsity" not in options:
-        # no derivative depends on the work accumulators: their columns are
-        # empty, which also spares the finite-difference Jacobian 9 columns
-        sparsity = np.ones((y0.size, y0.size), dtype=bool)
-        sparsity[:, nq + nv:] = False
-        options["jac_sparsity"] = sparsity
-    counters = {"nfev": 0, "max_iter": 0}
+    bounds = _chunk_bounds(t0, t1, math.radians(project_every_deg) / omega)
 
-    def rhs(t, y):
-        counters["nfev"] += 1
-        qq, vv = y[:nq], y[nq:nq + nv]
-        _, _, tau, parts, _ = _forces(plant, t, qq, vv, gas_model, pcc, load_fn, load_desc,
-                                      friction)
-        sol = plant.forward_dynamics(qq, vv, tau)
-        if sol.iterations > counters["max_iter"]:
-            counters["max_iter"] = sol.iterations
-        dw = [float(parts[n] @ vv) if n in parts else 0.0 for n in WORK_NAMES]
-        return np.concatenate([vv, sol.a, dw])
+    forcing = Forcing(gas_model, pcc, load_fn if load_fn is not None else load_desc, friction)
+    ode = PlantODE(plant, forcing, max_nfev=max_nfev, max_wall_time=max_wall_time)
+    sign = 1.0 if theta_dot0 > 0 else -1.0
+    guard_events = []
+    if min_speed_fraction is not None:
+        floor = min_speed_fraction * omega
+
+        def stall(t, y):
+            return sign * ode.crank_speed(y) - floor
+
+        stall.terminal = True
+        stall.direction = -1
+        guard_events.append(stall)
+    remaining = [_terminal_count(ev) for ev in user_events]
+    t_events: list[list[float]] = [[] for _ in user_events]
+    y_events: list[list[np.ndarray]] = [[] for _ in user_events]
 
     if progress is None:
-        progress = (t1 - t0) * omega / (2 * math.pi) > 20
+        progress = span_deg / 360.0 > 20
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=t1 - t0, unit="s", desc=f"simulate {plant.kind}", leave=False,
-                   bar_format="{l_bar}{bar}| {n:.4f}/{total:.4f} s [{elapsed}<{remaining}]")
+        bar = tqdm(total=round(span_deg, 1), unit="deg", desc=f"simulate {plant.kind}",
+                   leave=True, bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} crank deg "
+                   "[{elapsed}<{remaining}]")
 
     ts, ys = [], []
     stats = {"nfev": 0, "njev": 0, "nlu": 0, "chunks": 0}
-    success, message = True, "completed"
+    status, message = STATUS_COMPLETED, "completed"
     wall = time.perf_counter()
-    t_a, y = t0, y0
+    ode.start()
+    y = y0
+    theta_start = ode.crank_angle(y0)
+    taken = np.zeros(t_eval.size, dtype=bool)
     try:
-        while t_a < t1 - 1e-15 * max(1.0, abs(t1)):
-            t_b = min(t_a + chunk, t1)
-            mask = (t_eval >= t_a) & (t_eval <= t_b) if not ts else (t_eval > t_a) & (
-                t_eval <= t_b)
-            # dense output serves the samples inside the chunk and the
-            # solver's last step ends exactly at t_b: one integration a chunk
-            sol = solve_ivp(rhs, (t_a, t_b), y, method=method, rtol=rtol, atol=atol_vec,
-                            dense_output=True, **options)
-            stats["njev"] += int(sol.njev)
-            stats["nlu"] += int(sol.nlu)
-            stats["chunks"] += 1
-            if not sol.success:
-                success, message = False, f"solver failed at t = {t_a:.6g} s: {sol.message}"
-                break
-            t_out_chunk = t_eval[mask]
-            if t_out_chunk.size:
-                ts.append(t_out_chunk)
-                ys.append(sol.sol(t_out_chunk).T)
-            y = sol.y[:, -1].copy()
-            qq = plant.project_position(y[:nq])
-            y[:nq] = qq
-            y[nq:nq + nv] = plant.project_velocity(qq, y[nq:nq + nv])
-            if bar is not None:
-                bar.update(t_b - t_a)
-            t_a = t_b
+        with threadpool_limits(limits=1, user_api="blas"):
+            for k, (t_a, t_b) in enumerate(zip(bounds[:-1], bounds[1:], strict=True)):
+                last = k == len(bounds) - 2
+                chunk_events = [_with_terminal(ev, remaining[i])
+                                for i, ev in enumerate(user_events)] + guard_events
+                try:
+                    seg = integrator.integrate(ode, (t_a, t_b), y, rtol=rtol, atol=atol_vec,
+                                               events=chunk_events)
+                except BudgetExceeded as exc:
+                    status = STATUS_BUDGET
+                    th = math.degrees(ode.crank_angle(y))
+                    message = (f"stopped: {exc}; the last chunk started at t = {t_a:.6g} s, "
+                               f"theta = {th:.2f} deg, theta_dot = {ode.crank_speed(y):.6g} "
+                               "rad/s (pass max_nfev / max_wall_time to change the budget)")
+                    break
+                stats["njev"] += seg.njev
+                stats["nlu"] += seg.nlu
+                stats["chunks"] += 1
+                if not seg.success:
+                    status = STATUS_SOLVER_FAILED
+                    message = f"solver failed at t = {t_a:.6g} s: {seg.message}"
+                    break
+                for i in range(len(user_events)):
+                    for te, ye in zip(seg.t_events[i], seg.y_events[i], strict=True):
+                        if t_events[i] and te <= t_events[i][-1]:
+                            continue  # a zero on a chunk boundary, seen twice
+                        t_events[i].append(float(te))
+                        y_events[i].append(np.array(ye))
+                        if remaining[i] > 0:
+                            remaining[i] -= 1
+                t_stop = seg.t_end
+                stopped = seg.status == 1
+                # the samples this chunk serves: (t_a, t_stop], the first chunk
+                # from t_a itself, the last one everything left
+                sel = ~taken & (t_eval <= t_stop if (stopped or not last) else True)
+                if stopped:
+                    sel &= t_eval < t_stop
+                t_out_chunk = t_eval[sel]
+                taken |= sel
+                if t_out_chunk.size:
+                    ts.append(t_out_chunk)
+                    ys.append(seg.sol(np.clip(t_out_chunk, t_a, t_stop)).T)
+                if stopped:
+                    ts.append(np.array([t_stop]))
+                    ys.append(seg.y_end[None, :])
+                    speed = ode.crank_speed(seg.y_end)
+                    state = (f"t = {t_stop:.6g} s, theta = "
+                             f"{math.degrees(ode.crank_angle(seg.y_end)):.2f} deg, theta_dot = "
+                             f"{speed:.6g} rad/s")
+                    if guard_events and seg.t_events[-1].size:
+                        status = STATUS_STALLED
+                        what = "reversed" if sign * speed <= 0 else "stalled"
+                        message = (f"crank {what} at {state}: below {min_speed_fraction:g} of "
+                                   f"the initial speed {theta_dot0:g} rad/s "
+                                   "(min_speed_fraction)")
+                    else:
+                        status = STATUS_EVENT
+                        message = f"a termination event occurred at {state}"
+                    if bar is not None:
+                        bar.update(_deg_advance(ode, theta_start, seg.y_end, bar))
+                    break
+                y = seg.y_end.copy()
+                qq = plant.project_position(y[:nq])
+                y[:nq] = qq
+                y[nq:nq + nv] = plant.project_velocity(qq, y[nq:nq + nv])
+                if bar is not None:
+                    bar.update(_deg_advance(ode, theta_start, y, bar))
     except KeyboardInterrupt:
-        success, message = False, f"interrupted at t = {t_a:.6g} s (results up to there kept)"
+        status = STATUS_INTERRUPTED
+        message = "interrupted (results up to there kept)"
+        if ts:
+            message = f"interrupted at t = {ts[-1][-1]:.6g} s (results up to there kept)"
     finally:
         if bar is not None:
+            if status >= 0:  # the run is over: the bar ends full at the angle turned
+                bar.total = round(bar.n)
+                bar.n = bar.total
+            bar.refresh()
             bar.close()
-    stats["nfev"] = counters["nfev"]
-    stats["max_solver_iterations"] = counters["max_iter"]
-    stats["method"], stats["rtol"], stats["atol"] = method, rtol, float(atol)
+    success = status >= 0
+    stats["nfev"] = ode.nfev
+    stats["njev"] = max(stats["njev"], ode.njev)
+    stats["max_solver_iterations"] = ode.max_solver_iterations
+    stats["method"] = integrator.name
+    stats["rtol"], stats["atol"] = rtol, float(atol)
+    stats["max_nfev"], stats["max_wall_time"] = max_nfev, max_wall_time
     if ts:
         t_out = np.concatenate(ts)
         y_out = np.vstack(ys)
@@ -417,7 +558,78 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
             "gas": type(gas_model).__name__ if gas_model is not None else None,
             "friction": friction}
     return SimulationResult(t_out, y_out[:, :nq], y_out[:, nq:nq + nv], signals, success,
-                            message, stats, meta)
+                            message, stats, meta, status=status,
+                            t_events=[np.asarray(te, dtype=float) for te in t_events],
+                            y_events=[np.asarray(ye, dtype=float).reshape(-1, y0.size)
+                                      for ye in y_events])
+
+
+def _chunk_bounds(t0: float, t1: float, chunk: float) -> np.ndarray:
+    """Chunk boundaries t0 < ... < t1 (s), every ``chunk`` s; the last is t1 exactly.
+
+    A remainder shorter than 1e-9 of a chunk (rounding) joins the previous chunk.
+    """
+    n = max(1, math.ceil((t1 - t0) / chunk - 1e-9))
+    b = t0 + chunk * np.arange(n + 1, dtype=float)
+    b[-1] = t1
+    return b
+
+
+def _deg_advance(ode, theta_start: float, y: np.ndarray, bar) -> float:
+    """Crank degrees to add to the progress bar so that it shows the angle turned
+    (its total, the span at the initial speed, grows if the engine ran faster)."""
+    turned = abs(math.degrees(ode.crank_angle(y) - theta_start))
+    if turned > bar.total:
+        bar.total = math.ceil(turned)
+    return turned - bar.n
+
+
+def _check_events(events) -> list:
+    if events is None:
+        return []
+    evs = [events] if callable(events) else list(events)
+    for ev in evs:
+        if not callable(ev):
+            raise SimulationError(f"events must be callables g(t, y), got {ev!r}")
+        t = getattr(ev, "terminal", False)
+        if isinstance(t, (bool, np.bool_)):
+            continue
+        if not isinstance(t, (int, np.integer)) or t < 1:
+            raise SimulationError(f"an event's terminal must be a bool or an int >= 1, "
+                                  f"got {t!r}")
+        if getattr(ev, "direction", 0) not in (-1, 0, 1):
+            raise SimulationError("an event's direction must be -1, 0 or 1")
+    return evs
+
+
+def _terminal_count(ev) -> int:
+    """Zeros after which the event stops the run (0: never)."""
+    t = getattr(ev, "terminal", False)
+    if isinstance(t, (bool, np.bool_)):
+        return 1 if t else 0
+    return int(t)
+
+
+def _with_terminal(ev, remaining: int):
+    """The event with ``terminal`` set to the zeros still to come before the stop."""
+    def g(t, y):
+        return ev(t, y)
+
+    g.terminal = remaining if remaining > 0 else False
+    g.direction = getattr(ev, "direction", 0)
+    return g
+
+
+def _budget(name: str, value, auto, *, integer: bool):
+    if value is None:
+        return None
+    if isinstance(value, str):
+        if value != "auto":
+            raise SimulationError(f"{name} must be 'auto', None or a positive number, "
+                                  f"got {value!r}")
+        return auto
+    v = _check_float(name, value, positive=True)
+    return int(v) if integer else v
 
 
 def _forces(plant, t, q, v, gas_model, pcc, load_fn, load_const, friction):

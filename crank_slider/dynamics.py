@@ -1,0 +1,215 @@
+"""The right-hand side of the simulated plant and its Jacobian: the seam for integrators.
+
+:class:`PlantODE` turns a :class:`~crank_slider.plant.CrankSlider` and what
+drives it (:class:`Forcing`: gas pressure, load, friction) into a first-order
+system ``dy/dt = f(t, y)`` with the state layout
+
+``y = (q, v, w)``: joint positions q (nq,), joint velocities v (nv,) and the
+work done since the start by each force of ``WORK_NAMES`` (J).
+
+Any integrator that can call ``f(t, y)`` (and, if it is implicit,
+``jac(t, y)``) runs the plant: :mod:`crank_slider.integrators` wraps
+``solve_ivp``; an explicit fixed-step scheme or a compiled loop plugs in the
+same way, without touching :func:`~crank_slider.simulate.simulate`.
+
+Each state's kinematics is computed once (:meth:`CrankSlider.station_kinematics`)
+and shared by the gas pressure's crank angle, the forces and the works;
+Pinocchio's ``constraintDynamics`` gives the accelerations.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Literal
+
+import numpy as np
+
+from . import _pin as P
+from .plant import FRICTION_TERMS
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .plant import CrankSlider
+
+__all__ = ["Forcing", "PlantODE", "BudgetExceeded", "WORK_NAMES"]
+
+WORK_NAMES = ("gas", "load") + FRICTION_TERMS + ("damping",)
+
+
+class BudgetExceeded(RuntimeError):
+    """The right-hand side was called more often, or for longer, than the run's budget."""
+
+
+@dataclass(frozen=True)
+class Forcing:
+    """What drives the plant besides gravity and its own springs and damping.
+
+    Attributes
+    ----------
+    gas : callable or None
+        Absolute cylinder pressure p(theta) in Pa of the crank throw angle
+        (rad); None: no gas force.
+    crankcase_pressure : float
+        Pa; the piston sees ``gas(theta) - crankcase_pressure``.
+    load : float or callable
+        Load torque at the flywheel in N m, positive resisting rotation: a
+        constant or a function of time t (s).
+    friction : bool
+        Apply the Table 1 friction model.
+    """
+
+    gas: Callable[[float], float] | None
+    crankcase_pressure: float
+    load: float | Callable[[float], float] = 0.0
+    friction: bool = True
+
+    def pressure(self, theta_throw: float) -> float:
+        """Pressure difference across the piston in Pa at throw angle ``theta_throw`` (rad)."""
+        if self.gas is None:
+            return 0.0
+        return float(self.gas(theta_throw)) - self.crankcase_pressure
+
+    def load_torque(self, t: float) -> float:
+        """Load torque in N m at time ``t`` (s)."""
+        return float(self.load(t)) if callable(self.load) else float(self.load)
+
+
+JacobianKind = Literal["modal", "finite-difference"]
+
+
+class PlantODE:
+    """``dy/dt = f(t, y)`` of a plant under a forcing, with its Jacobian and counters.
+
+    Parameters
+    ----------
+    plant : CrankSlider
+    forcing : Forcing
+    max_nfev : int, optional
+        Right-hand sides allowed; one more raises :class:`BudgetExceeded`.
+    max_wall_time : float, optional
+        Wall-clock seconds allowed from the first call of :meth:`start`.
+
+    Attributes
+    ----------
+    nq, nv, nw : int
+        Sizes of the three parts of the state.
+    nfev, njev : int
+        Right-hand sides and Jacobians evaluated.
+    max_solver_iterations : int
+        Largest iteration count of Pinocchio's proximal solver seen.
+    """
+
+    def __init__(self, plant: CrankSlider, forcing: Forcing, *, max_nfev: int | None = None,
+                 max_wall_time: float | None = None) -> None:
+        self.plant = plant
+        self.forcing = forcing
+        self.nq, self.nv, self.nw = plant.nq, plant.nv, len(WORK_NAMES)
+        self.n = self.nq + self.nv + self.nw
+        self.nfev = 0
+        self.njev = 0
+        self.max_solver_iterations = 0
+        self.max_nfev = max_nfev
+        self.max_wall_time = max_wall_time
+        self._deadline = None
+        self._k_idx = plant.elastic_joint_indices
+        self._k = plant.joint_stiffness
+        self._c = plant.damping_matrix() if plant.elastic else None
+        self._crank_idx, self._crank_w = plant.crank_projection()
+
+    # ------------------------------------------------------------ bookkeeping
+    def start(self) -> None:
+        """Start the wall-clock budget (called by the simulator before integrating)."""
+        if self.max_wall_time is not None:
+            self._deadline = time.perf_counter() + self.max_wall_time
+
+    def _check_budget(self, t: float) -> None:
+        if self.max_nfev is not None and self.nfev > self.max_nfev:
+            raise BudgetExceeded(f"{self.nfev - 1} right-hand sides (budget max_nfev = "
+                                 f"{self.max_nfev}) at t = {t:.6g} s")
+        if self._deadline is not None and (self.nfev & 63) == 0 \
+                and time.perf_counter() > self._deadline:
+            raise BudgetExceeded(f"wall time above the budget max_wall_time = "
+                                 f"{self.max_wall_time:.3g} s at t = {t:.6g} s")
+
+    # ------------------------------------------------------------- the system
+    def crank_angle(self, y: np.ndarray) -> float:
+        """Rigid crank angle theta (rad) of a state vector (mean rotation if elastic)."""
+        return float(self._crank_w @ y[self._crank_idx])
+
+    def crank_speed(self, y: np.ndarray) -> float:
+        """Rigid crank speed theta_dot (rad/s) of a state vector."""
+        return float(self._crank_w @ y[self.nq + self._crank_idx])
+
+    def evaluate(self, t: float, q: np.ndarray, v: np.ndarray):
+        """(a, power, p_gas, t_load, fric, kinematics) at one state: one kinematics pass.
+
+        ``a`` (nv,) joint accelerations, ``power`` (nw,) the power of each
+        force in W (order of ``WORK_NAMES``), ``p_gas`` Pa, ``t_load`` N m.
+        """
+        plant = self.plant
+        kin = plant.station_kinematics(q)
+        f = self.forcing
+        p_gas = f.pressure(float(kin.angles[-1])) if f.gas is not None else 0.0
+        t_load = f.load_torque(t)
+        tau, power, fric = plant.applied_forces(q, v, p_gas, t_load, friction=f.friction,
+                                                kinematics=kin)
+        a = P.constraint_dynamics(plant.model, plant.data, q, v, tau, plant.constraint_models,
+                                  plant.constraint_datas, plant.prox)
+        it = int(plant.prox.iter)
+        if it > self.max_solver_iterations:
+            self.max_solver_iterations = it
+        return np.array(a), power, p_gas, t_load, fric, kin
+
+    def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
+        """dy/dt at (t, y), shape (n,)."""
+        self.nfev += 1
+        self._check_budget(t)
+        nq, nv = self.nq, self.nv
+        q, v = y[:nq], y[nq:nq + nv]
+        a, power = self.evaluate(t, q, v)[:2]
+        out = np.empty(self.n)
+        out[:nq] = v
+        out[nq:nq + nv] = a
+        out[nq + nv:] = power
+        return out
+
+    def jac(self, t: float, y: np.ndarray) -> np.ndarray:
+        """The modal Jacobian of :meth:`__call__`, shape (n, n).
+
+        da/dq ~ -A K and da/dv ~ -A C with A the constrained inverse mass
+        matrix (:meth:`CrankSlider.constrained_inverse_mass`), K and C the
+        joint stiffness and damping: the terms that make the lumped plant
+        stiff. Gyroscopic, gas, friction and closure-stabilisation terms are
+        left out (they are slow next to the lumped modes: the implicit
+        solver's Newton iteration absorbs them). The works' rows are zero
+        (no derivative depends on the works, which are quadratures).
+        """
+        self.njev += 1
+        nq, nv = self.nq, self.nv
+        q = y[:nq]
+        j = np.zeros((self.n, self.n))
+        j[np.arange(nq), nq + np.arange(nv)] = 1.0
+        if self._c is not None:
+            a_inv = self.plant.constrained_inverse_mass(q)
+            j[nq:nq + nv, self._k_idx] = -a_inv[:, self._k_idx] * self._k
+            j[nq:nq + nv, nq:nq + nv] = -a_inv @ self._c
+        return j
+
+    def finite_difference_jacobian(self, t: float, y: np.ndarray, *, eps: float = 1e-7
+                                   ) -> np.ndarray:
+        """Central-difference Jacobian of :meth:`__call__` (for checks), shape (n, n).
+
+        Steps of ``eps`` times max(1, |y_j|); the right-hand sides it costs
+        are not counted in :attr:`nfev`.
+        """
+        n0 = self.nfev
+        j = np.zeros((self.n, self.n))
+        for k in range(self.nq + self.nv):
+            h = eps * max(1.0, abs(float(y[k])))
+            yp, ym = y.copy(), y.copy()
+            yp[k] += h
+            ym[k] -= h
+            j[:, k] = (self(t, yp) - self(t, ym)) / (2 * h)
+        self.nfev = n0
+        return j
