@@ -19,6 +19,7 @@ __all__ = [
     "geometry_from_urdf_string",
     "point_closure",
     "constraint_vectors",
+    "constraint_datas",
     "init_constraint_dynamics",
     "proximal_settings",
     "constraint_dynamics",
@@ -96,6 +97,14 @@ def constraint_vectors(cmodels: list[pin.RigidConstraintModel]):
     for cm in vm:
         vd.append(cm.createData())
     return vm, vd
+
+
+def constraint_datas(cmodels):
+    """A StdVec of fresh datas for a StdVec of constraint models."""
+    vd = pin.StdVec_RigidConstraintData()
+    for cm in cmodels:
+        vd.append(cm.createData())
+    return vd
 
 
 def init_constraint_dynamics(model, data, cmodels, cdatas) -> None:

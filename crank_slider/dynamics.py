@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from . import _pin as P
-from .plant import FRICTION_TERMS
+from .plant import FRICTION_TERMS, AssemblyError
 
 if TYPE_CHECKING:  # pragma: no cover
     from .plant import CrankSlider
@@ -213,3 +213,136 @@ class PlantODE:
             j[:, k] = (self(t, yp) - self(t, ym)) / (2 * h)
         self.nfev = n0
         return j
+
+
+StartKind = Literal["stiff-static", "static", "zero"]
+
+#: default split of :func:`initial_deflection`: lumped modes above it start
+#: quasi-static, the modes the observer and the sensors see (below) from zero
+STATIC_ABOVE_HZ = 3000.0
+
+
+def coupled_modes(plant: CrankSlider, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Modes of the whole closed-loop lumped plant linearised at ``q``.
+
+    K_r phi = omega^2 M_r phi on the independent joints, with M_r = (A_ii)^-1
+    the reduced mass matrix (A the constrained inverse mass matrix) and K_r
+    the joint stiffness. Returns (omega^2 in 1/s^2 ascending, shape (n,);
+    shapes (n_independent, n) with unit modal mass); the first is the
+    rigid rotation (omega^2 ~ 0).
+    """
+    import scipy.linalg as sla
+
+    ind = plant.independent
+    a_inv = plant.constrained_inverse_mass(q)
+    m_r = np.linalg.inv(a_inv[np.ix_(ind, ind)])
+    m_r = 0.5 * (m_r + m_r.T)
+    k_r = plant.stiffness_matrix()[np.ix_(ind, ind)]
+    w2, phi = sla.eigh(k_r, m_r)
+    return np.clip(w2, 0.0, None), phi
+
+
+def initial_deflection(ode: PlantODE, t: float, q: np.ndarray, v: np.ndarray, *,
+                       start: StartKind = "stiff-static",
+                       static_above_hz: float = STATIC_ABOVE_HZ, max_iter: int = 10,
+                       tol: float = 1e-9) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Elastic deflection to start a run from, at the rigid state (q, v).
+
+    Parameters
+    ----------
+    ode : PlantODE
+        The plant and its forcing (the deflection answers the forces at t).
+    t : float
+        Start time in s.
+    q, v : ndarray, shape (nq,), (nv,)
+        Consistent state with zero elastic deflection (``plant.assemble``).
+    start : {"stiff-static", "static", "zero"}
+        "zero": no deflection (every mode starts from rest at zero: it rings
+        at its own frequency from the first instant). "static": every
+        elastic mode of the closed-loop plant (:func:`coupled_modes`) at its
+        quasi-static deflection, the modal accelerations zero. "stiff-static"
+        (the default): only the modes above ``static_above_hz`` quasi-static;
+        those below start from zero deflection, as the paper's eq. 29 starts
+        the elastic coordinates it models, and the stiff ones, which no
+        sensor resolves, do not ring.
+    static_above_hz : float
+        Split frequency in Hz (default 3 kHz).
+    max_iter, tol : int, float
+        Newton iterations on the modal accelerations (each step
+        d eta = eta_ddot / omega^2) and the tolerance on the step, relative to
+        the deflection's size.
+
+    Returns
+    -------
+    q, v : ndarray
+        The deflected consistent state (independent velocities as given,
+        the rigid crank angle :meth:`CrankSlider.crank_projection` unchanged).
+    info : dict
+        ``modes_static`` (how many), ``iterations``, ``residual`` (largest
+        remaining |eta_ddot| / omega^2 of those modes, in modal units) and,
+        if the quasi-static deflection was not usable (a compliant joint
+        beyond ``MAX_STATIC_DEFLECTION``, or no assembly), ``fallback``: why
+        the state returned has zero deflection.
+    """
+    plant = ode.plant
+    q = np.array(q, dtype=float)
+    v = np.array(v, dtype=float)
+    info = {"modes_static": 0, "iterations": 0, "residual": 0.0}
+    if start == "zero" or not plant.elastic:
+        return q, v, info
+    if start not in ("stiff-static", "static"):
+        raise ValueError(f"start must be 'stiff-static', 'static' or 'zero', got {start!r}")
+    w2, phi = coupled_modes(plant, q)
+    rigid = w2 < 1e-8 * w2.max()
+    sel = ~rigid
+    if start == "stiff-static":
+        sel &= w2 > (2 * np.pi * static_above_hz) ** 2
+    info["modes_static"] = int(sel.sum())
+    if not sel.any():
+        return q, v, info
+    ind = plant.independent
+    phi_s = phi[:, sel]
+    proj = phi_s.T @ np.linalg.inv(plant.constrained_inverse_mass(q)[np.ix_(ind, ind)])
+    w2_s = w2[sel]
+    eta = np.zeros(w2_s.size)
+    c_idx, c_w = plant.crank_projection()
+    theta0 = float(c_w @ q[c_idx])
+    q_rigid, v_rigid = q.copy(), v.copy()
+    try:
+        q, v = _newton_deflection(ode, t, q, v, ind, proj, phi_s, w2_s, eta, c_idx, c_w,
+                                  theta0, max_iter, tol, info)
+    except AssemblyError as exc:
+        info["fallback"] = f"zero deflection: {exc}"
+        return q_rigid, v_rigid, info
+    worst = float(np.max(np.abs(q[plant.elastic_joint_indices])))
+    if not np.isfinite(worst) or worst > MAX_STATIC_DEFLECTION:
+        info["fallback"] = (f"zero deflection: the quasi-static one reached {worst:.3g} "
+                            f"(rad or m) at a joint, above {MAX_STATIC_DEFLECTION:g}")
+        return q_rigid, v_rigid, info
+    return q, v, info
+
+
+#: largest compliant-joint deflection (rad or m) a quasi-static start accepts;
+#: beyond it the forces are outside the linear elastic range (e.g. a load of
+#: 1e9 N m) and the run starts from zero deflection instead
+MAX_STATIC_DEFLECTION = 0.05
+
+
+def _newton_deflection(ode, t, q, v, ind, proj, phi_s, w2_s, eta, c_idx, c_w, theta0,
+                       max_iter, tol, info):
+    plant = ode.plant
+    for k in range(max_iter):
+        a = ode.evaluate(t, q, v)[0]
+        d_eta = (proj @ a[ind]) / w2_s
+        eta += d_eta
+        q[ind] += phi_s @ d_eta
+        # keep the rigid crank angle (the plant's mean rotation) where it was:
+        # a rigid turn of the crank joint moves it one for one
+        q[plant.i_crank] += theta0 - float(c_w @ q[c_idx])
+        q = plant.project_position(q)
+        v = plant.project_velocity(q, v)
+        info["iterations"] = k + 1
+        info["residual"] = float(np.max(np.abs(d_eta)))
+        if info["residual"] <= tol * max(float(np.max(np.abs(eta))), 1e-300):
+            break
+    return q, v

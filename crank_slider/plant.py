@@ -34,6 +34,7 @@ import numpy as np
 
 from . import _pin as P
 from .friction import FrictionComponents, friction_components
+from .model import PlantDescription, Workspace, create_workspace
 from .urdf import ElasticSpec, build_urdf
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -149,6 +150,12 @@ class CrankSlider:
     constraint_models, constraint_datas : StdVec of RigidConstraintModel / Data
     urdf : str
         The URDF text the model was built from.
+    description : PlantDescription
+        Immutable, picklable: what built this plant (``description.build()``
+        rebuilds it, e.g. in another process; the plant pickles as it).
+    workspace : Workspace
+        Pinocchio Data, constraint datas and solver settings the algorithms
+        write into (``data``, ``constraint_datas`` and ``prox`` read it).
     """
 
     def __init__(self, params: EngineParameters, elastic: bool = True, *,
@@ -166,7 +173,6 @@ class CrankSlider:
         self.urdf = build_urdf(params, elastic=self.elastic, spec=self.spec)
         self.model = P.model_from_urdf_string(self.urdf)
         self.model.gravity.linear = np.array([-params.gravity, 0.0, 0.0])
-        self.data = self.model.createData()
         self.visual_model = P.geometry_from_urdf_string(self.model, self.urdf)
         m = self.model
         if m.nq != m.nv:  # every joint is revolute or prismatic with wide limits
@@ -223,15 +229,51 @@ class CrankSlider:
             frames.append((f_shell, f_j2))
         self._closures = closures
         self._closure_frames = frames
-        self.constraint_models, self.constraint_datas = P.constraint_vectors(self._closures)
-        P.init_constraint_dynamics(m, self.data, self.constraint_models, self.constraint_datas)
-        self.prox = P.proximal_settings(solver_accuracy, solver_mu, solver_max_iter)
+        self.constraint_models, _ = P.constraint_vectors(self._closures)
+        self.description = PlantDescription(params, self.elastic, self.spec,
+                                            (float(kp), float(kd)), float(solver_accuracy),
+                                            float(solver_mu), int(solver_max_iter))
+        self.workspace = self.create_workspace()
         self._area = params.piston_area
         self._rigid_plant: CrankSlider | None = None if self.elastic else self
         self._modes = None
         self._damping = None
         if self.elastic:
             self._setup_modes()
+
+    # ------------------------------------------------------ model / workspace
+    @classmethod
+    def from_description(cls, description: PlantDescription) -> CrankSlider:
+        """The plant a :class:`~crank_slider.model.PlantDescription` describes."""
+        return description.build()
+
+    def create_workspace(self) -> Workspace:
+        """A fresh :class:`~crank_slider.model.Workspace` (Pinocchio Data, constraint
+        datas, solver settings) for this model; assign it to ``plant.workspace``
+        to use it (e.g. one per thread on a shared model)."""
+        d = self.description
+        return create_workspace(self.model, self.constraint_models, d.solver_accuracy,
+                                d.solver_mu, d.solver_max_iter)
+
+    @property
+    def data(self):
+        """Pinocchio ``Data`` of the current workspace."""
+        return self.workspace.data
+
+    @property
+    def constraint_datas(self):
+        """Constraint datas (StdVec of RigidConstraintData) of the current workspace."""
+        return self.workspace.constraint_datas
+
+    @property
+    def prox(self):
+        """Proximal solver settings of the current workspace."""
+        return self.workspace.prox
+
+    def __reduce__(self):
+        # a plant pickles as its description and is rebuilt on loading (the
+        # Pinocchio objects themselves are rebuilt, not serialised)
+        return (_rebuild, (self.description,))
 
     # ---------------------------------------------------------------- helpers
     def _iv(self, joint: str) -> int:
@@ -464,14 +506,16 @@ class CrankSlider:
         s = self.null_space(q)
         return s[:, list(self.independent).index(self.i_crank)]
 
-    def observe(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> dict[str, float]:
+    def observe(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, *,
+                kinematics: StationKinematics | None = None) -> dict[str, float]:
         """Rigid crank motion, modal coordinates, sensors and piston kinematics at one state.
 
         Keys: ``theta``, ``theta_dot``, ``theta_ddot`` (rad, rad/s, rad/s^2:
         the mass-weighted mean rotation of the crankshaft for the elastic
         plant), ``q1``.. and ``q1_dot``.. (modal coordinates, rad, rad/s),
         ``y1``, ``y2``, ``y3`` and their ``_dot`` (sensors, rad, rad/s),
-        ``piston_position`` (m), ``piston_velocity`` (m/s).
+        ``piston_position`` (m), ``piston_velocity`` (m/s). ``kinematics``:
+        the state's :meth:`station_kinematics`, if already computed.
         """
         out = {"piston_position": float(q[self.i_piston]),
                "piston_velocity": float(v[self.i_piston])}
@@ -496,16 +540,42 @@ class CrankSlider:
         for i in range(self.n_output_modes):
             out[f"q{i + 1}"] = float(self._p_modes[i] @ x)
             out[f"q{i + 1}_dot"] = float(self._p_modes[i] @ xd)
-        ang = self.station_angles(q)
-        rates = self.station_rates(q, v)
-        out["y1"], out["y2"] = ang["gear"], ang["flywheel"]
-        out["y3"] = ang["gear"] - ang["journal1"]
-        out["y1_dot"], out["y2_dot"] = rates["gear"], rates["flywheel"]
-        out["y3_dot"] = rates["gear"] - rates["journal1"]
+        kin = self.station_kinematics(q) if kinematics is None else kinematics
+        ang = kin.angles
+        rates = kin.jz @ v
+        out["y1"], out["y2"] = float(ang[_GEAR]), float(ang[_FLYWHEEL])
+        out["y3"] = float(ang[_GEAR] - ang[_J1])
+        out["y1_dot"], out["y2_dot"] = float(rates[_GEAR]), float(rates[_FLYWHEEL])
+        out["y3_dot"] = float(rates[_GEAR] - rates[_J1])
         acc = self.station_accelerations(q, v, a)
         out["y1_ddot"], out["y2_ddot"] = acc["gear"], acc["flywheel"]
         out["y3_ddot"] = acc["gear"] - acc["journal1"]
         return out
+
+    def _closure_from_frames(self, jacobian: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        """(closure residual (rows,) in m, closure Jacobian (rows, nv) or None) from the
+        frame placements and joint Jacobians already in ``data`` (after
+        :meth:`station_kinematics` for the elastic plant, ``P.joint_jacobians``
+        otherwise): the same quantities as :meth:`closure_residual` and
+        :meth:`closure_jacobian` without another kinematics pass."""
+        m, d = self.model, self.data
+        res, rows = [], []
+        for f1, f2 in self._closure_frames:
+            o1, o2 = d.oMf[f1], d.oMf[f2]
+            r1t = o1.rotation.T
+            res.append(r1t @ (o2.translation - o1.translation))
+            if jacobian:
+                rows.append(r1t @ (P.frame_jacobian_cached(m, d, f2)[:3]
+                                   - P.frame_jacobian_cached(m, d, f1)[:3]))
+        return np.concatenate(res), (np.vstack(rows) if jacobian else None)
+
+    def _rigid_direction_from_jacobian(self, jac: np.ndarray) -> np.ndarray:
+        """:meth:`rigid_direction` from the closure Jacobian at the state."""
+        jd = jac[:, self.dependent]
+        s = np.zeros(self.nv)
+        s[self.i_crank] = 1.0
+        s[self.dependent] = -np.linalg.solve(jd, jac[:, self.i_crank])
+        return s
 
     def sensors(self, q: np.ndarray) -> tuple[float, float, float]:
         """Sensor angles (eq. 14) in rad: y1 at the gear end, y2 at the flywheel
@@ -516,7 +586,7 @@ class CrankSlider:
         ang = self.station_angles(q)
         return ang["gear"], ang["flywheel"], ang["gear"] - ang["journal1"]
 
-    n_output_modes = 3
+    n_output_modes = 4
 
     @property
     def default_integrator(self) -> tuple[str, float]:
@@ -871,6 +941,10 @@ class CrankSlider:
 
 
 _NO_FRICTION = FrictionComponents(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def _rebuild(description: PlantDescription) -> CrankSlider:
+    return description.build()
 
 FRICTION_TERMS = ("ring_boundary", "ring_viscous", "skirt", "valve_train", "auxiliaries",
                   "loaded_bearings")

@@ -27,7 +27,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from .dynamics import WORK_NAMES, BudgetExceeded, Forcing, PlantODE
+from .dynamics import (
+    STATIC_ABOVE_HZ,
+    WORK_NAMES,
+    BudgetExceeded,
+    Forcing,
+    PlantODE,
+    initial_deflection,
+)
 from .integrators import Integrator, as_integrator
 from .plant import FRICTION_TERMS
 
@@ -264,6 +271,7 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
              outputs: str = "all", events=None,
              min_speed_fraction: float | None = MIN_SPEED_FRACTION,
              max_nfev: int | str | None = "auto", max_wall_time: float | str | None = "auto",
+             start: str = "stiff-static", static_above_hz: float = STATIC_ABOVE_HZ,
              **options) -> SimulationResult:
     """Simulate the plant over ``t_span``.
 
@@ -308,8 +316,20 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
         Show a progress bar in crank degrees (default: when the run is
         longer than 20 crank revolutions); it stays on screen at the end.
     state0 : (q, v), optional
-        Initial joint state instead of (theta0, theta_dot0) with zero elastic
-        deflection; it is projected onto the closures.
+        Initial joint state instead of (theta0, theta_dot0) and ``start``;
+        it is projected onto the closures.
+    start : {"stiff-static", "static", "zero"}
+        Initial elastic deflection of the elastic plant
+        (:func:`~crank_slider.dynamics.initial_deflection`). "stiff-static"
+        (default): the lumped modes above ``static_above_hz`` (3 kHz) start
+        at their quasi-static deflection under the initial forces, the modes
+        below from zero deflection (the paper's eq. 29 for the modes it
+        models); the stiff modes then do not ring, which cut the cost of the
+        first 60 degrees by 3.7 x (issue 12). "static": every elastic mode
+        quasi-static. "zero": no deflection at all (the behaviour before
+        issue 12: every lumped mode rings from the first instant).
+    static_above_hz : float
+        The split frequency of "stiff-static", Hz.
     outputs : {"all", "sensors"}
         "all": every signal at every output time. "sensors": only the
         sensor angles ``y1``, ``y2``, ``y3``, the ``throw_angle`` (rad, where
@@ -357,6 +377,10 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
     project_every_deg = _check_float("project_every_deg", project_every_deg, positive=True)
     if outputs not in ("all", "sensors"):
         raise SimulationError(f"outputs must be 'all' or 'sensors', got {outputs!r}")
+    if start not in ("stiff-static", "static", "zero"):
+        raise SimulationError("start must be 'stiff-static', 'static' or 'zero', "
+                              f"got {start!r}")
+    static_above_hz = _check_float("static_above_hz", static_above_hz, positive=True)
     if min_speed_fraction is not None:
         min_speed_fraction = _check_float("min_speed_fraction", min_speed_fraction)
         if not 0.0 <= min_speed_fraction < 1.0:
@@ -385,8 +409,13 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
 
     nq, nv = plant.nq, plant.nv
     nw = len(WORK_NAMES)
+    forcing = Forcing(gas_model, pcc, load_fn if load_fn is not None else load_desc, friction)
+    ode = PlantODE(plant, forcing, max_nfev=max_nfev, max_wall_time=max_wall_time)
+    start_info = None
     if state0 is None:
         q, v = plant.initial_state(theta0, theta_dot0)
+        q, v, start_info = initial_deflection(ode, t0, q, v, start=start,
+                                              static_above_hz=static_above_hz)
     else:
         q = plant.project_position(np.asarray(state0[0], dtype=float))
         v = plant.project_velocity(q, np.asarray(state0[1], dtype=float))
@@ -412,8 +441,6 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
             raise SimulationError("t_eval must be increasing and inside t_span")
     bounds = _chunk_bounds(t0, t1, math.radians(project_every_deg) / omega)
 
-    forcing = Forcing(gas_model, pcc, load_fn if load_fn is not None else load_desc, friction)
-    ode = PlantODE(plant, forcing, max_nfev=max_nfev, max_wall_time=max_wall_time)
     sign = 1.0 if theta_dot0 > 0 else -1.0
     guard_events = []
     if min_speed_fraction is not None:
@@ -534,6 +561,11 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
     stats["method"] = integrator.name
     stats["rtol"], stats["atol"] = rtol, float(atol)
     stats["max_nfev"], stats["max_wall_time"] = max_nfev, max_wall_time
+    if start_info is not None:
+        stats["start"] = start if plant.elastic else "zero"
+        stats["start_modes_static"] = start_info["modes_static"]
+        if "fallback" in start_info:
+            stats["start_fallback"] = start_info["fallback"]
     if ts:
         t_out = np.concatenate(ts)
         y_out = np.vstack(ys)
@@ -633,12 +665,13 @@ def _budget(name: str, value, auto, *, integer: bool):
 
 
 def _forces(plant, t, q, v, gas_model, pcc, load_fn, load_const, friction):
-    """(p_gas, t_load, tau, parts, fric) at one state: the right-hand side's inputs."""
-    p_gas = 0.0
-    if gas_model is not None:
-        p_gas = float(gas_model(plant.throw_angle(q))) - pcc
-    t_load = float(load_fn(t)) if load_fn is not None else float(load_const)
-    tau, parts, fric = plant.generalized_forces(q, v, p_gas, t_load, friction=friction)
+    """(p_gas, t_load, tau, parts, fric) at one state (one kinematics pass)."""
+    forcing = Forcing(gas_model, pcc, load_fn if load_fn is not None else load_const, friction)
+    kin = plant.station_kinematics(q)
+    p_gas = forcing.pressure(float(kin.angles[-1]))
+    t_load = forcing.load_torque(t)
+    tau, parts, fric = plant.generalized_forces(q, v, p_gas, t_load, friction=friction,
+                                                kinematics=kin)
     return p_gas, t_load, tau, parts, fric
 
 
@@ -667,13 +700,18 @@ def _sensor_signals(plant, q: np.ndarray) -> dict:
     n = q.shape[0]
     out = {k: np.zeros(n) for k in ("y1", "y2", "y3", "throw_angle")}
     for i in range(n):
-        y = plant.sensors(q[i])
-        out["y1"][i], out["y2"][i], out["y3"][i] = y
-        out["throw_angle"][i] = plant.throw_angle(q[i])
+        ang = plant.station_kinematics(q[i]).angles  # gear, journal1, journal2, flywheel, pin
+        out["y1"][i], out["y2"][i], out["y3"][i] = ang[0], ang[3], ang[0] - ang[1]
+        out["throw_angle"][i] = ang[4]
     return out
 
 
 def _signals(plant, t, qs, vs, gas_model, pcc, load_fn, load_const, friction) -> dict:
+    """Every signal at the samples: per sample one kinematics pass (with the joint
+    Jacobians) shared by forces, sensors, closure residual and the rigid
+    direction, one constrained-dynamics call and one acceleration pass."""
+    from . import _pin as P
+
     n = t.size
     names = ["theta", "theta_dot", "theta_ddot", "piston_position", "piston_velocity", "p_gas",
              "gas_torque", "load_torque", "T_f", "kinetic_energy", "potential_energy",
@@ -682,28 +720,41 @@ def _signals(plant, t, qs, vs, gas_model, pcc, load_fn, load_const, friction) ->
     names += [f"F_{k}" for k in FRICTION_TERMS[:3]] + [f"Q_{k}" for k in FRICTION_TERMS[3:]]
     out = {k: np.zeros(n) for k in names}
     extra: dict[str, list] = {}
+    forcing = Forcing(gas_model, pcc, load_fn if load_fn is not None else load_const, friction)
+    m, d = plant.model, plant.data
+    area = plant.params.piston_area
+    ip = plant.i_piston
     for i in range(n):
         q, v = qs[i], vs[i]
-        p_gas, _, tau, parts, fric = _forces(plant, t[i], q, v, gas_model, pcc, load_fn,
-                                             load_const, friction)
-        sol = plant.forward_dynamics(q, v, tau)
-        out["solver_iterations"][i] = sol.iterations
-        obs = plant.observe(q, v, sol.a)
+        kin = plant.station_kinematics(q)
+        if not plant.elastic:
+            P.joint_jacobians(m, d, q)
+        res, jac = plant._closure_from_frames(jacobian=True)
+        s = plant._rigid_direction_from_jacobian(jac)
+        p_gas = forcing.pressure(float(kin.angles[-1]))
+        t_load = forcing.load_torque(t[i])
+        tau, _, fric = plant.applied_forces(q, v, p_gas, t_load, friction=friction,
+                                            kinematics=kin)
+        a = np.array(P.constraint_dynamics(m, d, q, v, tau, plant.constraint_models,
+                                           plant.constraint_datas, plant.prox))
+        out["solver_iterations"][i] = int(plant.prox.iter)
+        obs = plant.observe(q, v, a, kinematics=kin)
         for k, val in obs.items():
             if k in out:
                 out[k][i] = val
             else:
                 extra.setdefault(k, []).append(val)
-        s = plant.rigid_direction(q)
+        s_st = kin.jz @ s  # crank-rotation lever of each station (gear, j1, j2, flywheel, pin)
+        half = 0.5 * (s_st[1] + s_st[2])
         out["p_gas"][i] = p_gas
-        out["gas_torque"][i] = parts["gas"] @ s
-        out["load_torque"][i] = parts["load"] @ s
-        tf = 0.0
-        for k in FRICTION_TERMS:
-            val = parts[k] @ s
+        out["gas_torque"][i] = -p_gas * area * s[ip]
+        out["load_torque"][i] = -t_load * s_st[3]
+        torques = (fric.ring_boundary * s[ip], fric.ring_viscous * s[ip], fric.skirt * s[ip],
+                   fric.valve_train * s_st[0], fric.auxiliaries * half,
+                   fric.loaded_bearings * half)
+        for k, val in zip(FRICTION_TERMS, torques, strict=True):
             out[f"T_{k}"][i] = val
-            tf += val
-        out["T_f"][i] = tf
+        out["T_f"][i] = sum(torques)
         for k in FRICTION_TERMS[:3]:
             out[f"F_{k}"][i] = getattr(fric, k)
         for k in FRICTION_TERMS[3:]:
@@ -711,7 +762,7 @@ def _signals(plant, t, qs, vs, gas_model, pcc, load_fn, load_const, friction) ->
         ke, pe = plant.energy(q, v)
         out["kinetic_energy"][i] = ke
         out["potential_energy"][i] = pe
-        out["constraint_residual"][i] = float(np.max(np.abs(plant.closure_residual(q))))
+        out["constraint_residual"][i] = float(np.max(np.abs(res)))
     for k, vals in extra.items():
         out[k] = np.asarray(vals)
     return out

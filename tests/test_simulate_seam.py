@@ -127,6 +127,8 @@ def test_stall_is_a_failure_at_the_stall_state(rigid, elastic):
     assert "stalled" in r.message and "t = " in r.message and "theta_dot" in r.message
     assert r.theta_dot[-1] == pytest.approx(0.1 * W, rel=1e-6)
     assert np.all(r.theta_dot > 0.1 * W * (1 - 1e-6))
+    if elastic:  # no quasi-static deflection under 1e9 N m: the start falls back to zero
+        assert "zero deflection" in r.stats["start_fallback"]
 
 
 def test_reversal_is_a_failure(rigid):
@@ -233,3 +235,91 @@ def test_forcing_and_ode_layout(rigid):
     assert np.all(f[rigid.nq + rigid.nv:] == 0.0)
     assert ode.crank_angle(y) == pytest.approx(0.4, abs=1e-15)
     assert ode.crank_speed(y) == pytest.approx(W, rel=1e-15)
+
+
+@pytest.mark.parametrize("elastic", [False, True])
+def test_output_signals_one_pass_match_the_public_queries(rigid, elastic):
+    # the signals' shared kinematics pass against the plant's public
+    # queries, each of which runs its own kinematics: same floats up to
+    # round-off (1e-9 relative of each signal's scale)
+    from crank_slider.gas import WiebeDieselPressure
+    from crank_slider.plant import FRICTION_TERMS
+    from crank_slider.simulate import evaluate_signals
+
+    plant = rigid if not elastic else CrankSlider(P0)
+    gas = WiebeDieselPressure.for_engine(P0)
+    rng = np.random.default_rng(12)
+    qs, vs, ts = [], [], []
+    for th in (0.3, 2.0, 6.4):
+        q, v = plant.assemble(th, W)
+        if elastic:  # a deflected state: every elastic joint off zero
+            q[plant.elastic_joint_indices] += rng.normal(scale=1e-5,
+                                                        size=plant.elastic_joint_indices.size)
+            q = plant.project_position(q)
+            v[plant.elastic_joint_indices] += rng.normal(scale=1e-2,
+                                                        size=plant.elastic_joint_indices.size)
+            v = plant.project_velocity(q, v)
+        qs.append(q)
+        vs.append(v)
+        ts.append(0.01 * th)
+    sig = evaluate_signals(plant, np.array(ts), np.array(qs), np.array(vs), load=31.0)
+    for i, (q, v) in enumerate(zip(qs, vs, strict=True)):
+        p_gas = float(gas(plant.throw_angle(q))) - P0.crankcase_pressure
+        tau, parts, _ = plant.generalized_forces(q, v, p_gas, 31.0)
+        s = plant.rigid_direction(q)
+        sol = plant.forward_dynamics(q, v, tau)
+        obs = plant.observe(q, v, sol.a)
+        want = {"p_gas": p_gas, "gas_torque": parts["gas"] @ s, "load_torque": parts["load"] @ s,
+                "T_f": sum(parts[k] @ s for k in FRICTION_TERMS),
+                "constraint_residual": np.max(np.abs(plant.closure_residual(q))),
+                **{f"T_{k}": parts[k] @ s for k in FRICTION_TERMS}, **obs}
+        for k, val in want.items():
+            scale = max(np.max(np.abs(sig[k])), 1e-300)
+            assert abs(sig[k][i] - val) <= 1e-9 * scale + 1e-15, (k, sig[k][i], val)
+
+
+@pytest.fixture(scope="module")
+def elastic_plant():
+    return CrankSlider(P0)
+
+
+def test_initial_deflection_starts(elastic_plant):
+    # The closed-loop plant's modes at the start (coupled_modes, unit modal
+    # mass): "static" puts every elastic mode at zero modal acceleration,
+    # "stiff-static" only those above 3 kHz while the modes below keep zero
+    # deflection; "zero" leaves every compliant joint at zero. Tolerances:
+    # the Newton iteration stops at 1e-9 of the deflection; the modal
+    # accelerations left are below 1e-6 of omega^2 times the deflection.
+    from crank_slider.dynamics import coupled_modes, initial_deflection
+    from crank_slider.gas import WiebeDieselPressure
+
+    plant = elastic_plant
+    ode = PlantODE(plant, Forcing(WiebeDieselPressure.for_engine(P0), P0.crankcase_pressure,
+                                  31.0, True))
+    q0, v0 = plant.assemble(math.radians(350.0), W)
+    w2, phi = coupled_modes(plant, q0)
+    ind = plant.independent
+    m_r = np.linalg.inv(plant.constrained_inverse_mass(q0)[np.ix_(ind, ind)])
+    elastic = w2 > 1e-8 * w2.max()
+    stiff = w2 > (2 * math.pi * 3000.0) ** 2
+    assert elastic.sum() == w2.size - 1  # one rigid rotation
+    assert 3 <= (elastic & ~stiff).sum() <= 6  # the modes the sensors see
+    for start, quasi in (("static", elastic), ("stiff-static", stiff)):
+        q, v, info = initial_deflection(ode, 0.0, q0, v0, start=start)
+        assert info["modes_static"] == quasi.sum()
+        eta = phi.T @ m_r @ (q[ind] - q0[ind])
+        a = ode.evaluate(0.0, q, v)[0]
+        eta_dd = phi.T @ m_r @ a[ind]
+        scale = np.max(np.abs(w2[quasi] * eta[quasi]))
+        assert np.max(np.abs(eta_dd[quasi])) < 1e-6 * scale
+        if start == "stiff-static":
+            low = elastic & ~stiff
+            assert np.max(np.abs(eta[low])) < 1e-9 * np.max(np.abs(eta[quasi]))
+        assert np.max(np.abs(plant.closure_residual(q))) < 1e-12
+        # the rigid rotation (mass-weighted mean angle) stays at theta0
+        assert plant.observe(q, v, a)["theta"] == pytest.approx(math.radians(350.0), abs=1e-12)
+        assert plant.observe(q, v, a)["theta_dot"] == pytest.approx(W, rel=1e-9)
+    q, v, info = initial_deflection(ode, 0.0, q0, v0, start="zero")
+    assert np.array_equal(q, q0) and info["modes_static"] == 0
+    with pytest.raises(SimulationError, match="start"):
+        simulate(plant, (0.0, 1e-4), theta_dot0=W, start="hot")
