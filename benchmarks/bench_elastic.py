@@ -1,8 +1,10 @@
 """Elastic plant: real-time factor, accuracy of the low modes, cost against lumping.
 
-* Real-time factor at 1432 rpm (150 rad/s), default settings (Radau, rtol 1e-6,
-  default outputs), firing gas, friction, load 31 N m, one engine cycle from
-  theta0 = 0: simulated time / wall time of the ``simulate`` call.
+* Real-time factor at 1432 rpm (150 rad/s), default settings (the plant's
+  default integrator and start, default outputs), firing gas, friction, load
+  31 N m, one engine cycle from theta0 = 0: simulated time / wall time of the
+  ``simulate`` call. (``bench_realtime.py`` measures issue 12's definition:
+  no load, best of three, against the configuration before issue 12.)
 * Accuracy: from the state of that run at 330 deg, a window of 60 deg around
   firing TDC (360 deg) is simulated twice from the same state, with the
   default integrator and with DOP853 at rtol 1e-10 (the reference); modal

@@ -36,10 +36,11 @@ def _sig(r, name):
     return r.y1 - r.theta if name == "y1-theta" else r.signals[name]
 
 
-def run(rtols, jacobian="modal", span_deg=720.0, start="stiff-static", log=print) -> dict:
+def run(rtols, jacobian="modal", span_deg=720.0, start="stiff-static", speed=W,
+        log=print) -> dict:
     plant = CrankSlider(EngineParameters.default())
-    t_end = math.radians(span_deg) / W
-    kw = dict(theta_dot0=W, load=LOAD, start=start, max_nfev=None, max_wall_time=None)
+    t_end = math.radians(span_deg) / speed
+    kw = dict(theta_dot0=speed, load=LOAD, start=start, max_nfev=None, max_wall_time=None)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         c = time.process_time()
@@ -66,7 +67,7 @@ def run(rtols, jacobian="modal", span_deg=720.0, start="stiff-static", log=print
         rows.append(row)
         log(f"Radau {rtol:g} ({jacobian}): nfev {row['nfev']}, cpu {cpu:.2f} s, "
             f"worst q1..q4 {row['worst_q1_q4']:.2e}, {errs}")
-    return {"span_deg": span_deg, "start": start, "reference": "DOP853 rtol 1e-10",
+    return {"span_deg": span_deg, "start": start, "theta_dot0": speed, "reference": "DOP853 rtol 1e-10",
             "reference_nfev": ref.stats["nfev"], "reference_cpu_s": ref_cpu,
             "amplitudes": {s: float(np.max(np.abs(_sig(ref, s)))) for s in SIGNALS},
             "rows": rows}
@@ -78,7 +79,9 @@ if __name__ == "__main__":
     ap.add_argument("--jacobian", default="modal")
     ap.add_argument("--span-deg", type=float, default=720.0)
     ap.add_argument("--start", default="stiff-static")
+    ap.add_argument("--speed", type=float, default=W, help="initial speed, rad/s")
     ap.add_argument("--out", default=str(Path(__file__).with_name("tolerance.json")))
     a = ap.parse_args()
-    res = run([float(x) for x in a.rtols.split(",")], a.jacobian, a.span_deg, a.start)
+    res = run([float(x) for x in a.rtols.split(",")], a.jacobian, a.span_deg, a.start,
+              a.speed)
     Path(a.out).write_text(json.dumps(res, indent=1))

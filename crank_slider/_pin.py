@@ -148,6 +148,12 @@ def joint_jacobians(model, data, q) -> None:
     pin.updateFramePlacements(model, data)
 
 
+def joint_jacobians_world(data) -> np.ndarray:
+    """The stacked joint Jacobians (6, nv) in world axes of the last :func:`joint_jacobians`
+    (linear rows 0-2, angular rows 3-5)."""
+    return np.asarray(data.J)
+
+
 def frame_jacobian_cached(model, data, fid: int, ref=LOCAL_WORLD_ALIGNED) -> np.ndarray:
     """Frame Jacobian from the joint Jacobians of the last :func:`joint_jacobians`."""
     return pin.getFrameJacobian(model, data, fid, ref)

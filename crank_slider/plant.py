@@ -208,6 +208,13 @@ class CrankSlider:
                                P.frame_id(m, "crank"))
         self.station_frames = st
         self._station_ids = [st[k] for k in STATIONS]
+        # 1 where a joint velocity moves the station's body (its support chain)
+        self._station_support = np.zeros((len(STATIONS), self.nv))
+        for k, fid in enumerate(self._station_ids):
+            for jid in m.supports[m.frames[fid].parentJoint]:
+                if jid > 0:
+                    jm = m.joints[jid]
+                    self._station_support[k, jm.idx_v:jm.idx_v + jm.nv] = 1.0
         self._rigid_jz = np.zeros((len(STATIONS), self.nv))
         self._rigid_jz[:, self.i_crank] = 1.0
 
@@ -594,20 +601,23 @@ class CrankSlider:
 
         Rigid plant: DOP853 at rtol 1e-10 (not stiff; explicit high order was
         cheapest in right-hand sides per revolution). Elastic plant: Radau at
-        rtol 1e-6. The lumped shaft's highest modes reach ~1e5 Hz, so an
-        explicit method is held to ~10 us steps by stability. Measured over
-        one firing engine cycle at 1432 rpm from zero deflection (0.5 % modal
-        damping), Radau at rtol 1e-6 took 12.7 s (69 k right-hand sides)
-        against 20.4 s (202 k) for DOP853 at 1e-8, and agreed with it to
-        1.2e-8 relative in q1, 4e-7 in q2 and 2e-10 in crank speed; over the
-        first half revolution alone, where the start-up ringing of the
-        lightly damped lumped modes sets Radau's step, DOP853 was ahead
-        (8.6 s against 10.4 s) and BDF at 1e-6 took 77 s. Radau's step is
-        set by accuracy on the excited modes, which keeps the modes below
-        3 kHz resolved (tests/test_elastic_plant.py checks this). (At 2 %
-        damping: 5.4 s against 9.1 s over half a revolution.)
+        rtol 2e-4 with the modal Jacobian (``PlantODE.jac``), from
+        ``simulate``'s default start (lumped modes above 3 kHz quasi-static).
+        The lumped shaft's highest modes reach ~1e5 Hz, so an explicit method
+        is held to ~10 us steps by stability (DOP853 at rtol 1e-10: 187 k
+        right-hand sides a cycle). The tolerance is the loosest that meets
+        the accuracy criterion of issue 12 - modal coordinates q1..q4 within
+        1e-3 of their amplitude against DOP853 at rtol 1e-10, one firing
+        cycle, load 31 N m (``benchmarks/bench_tolerance.py``,
+        ``benchmarks/tolerance_*.json``). Worst of q1..q4 at 1432 rpm:
+        4.0e-4 at 2e-4 (5.4 k right-hand sides), 8.6e-4 at 3e-4 (4.8 k),
+        1.6e-4 at 1e-4 (6.4 k), 5.5e-3 at 1e-3 (2.9 k), 7e-6 at 1e-5
+        (12.9 k); at 700 rpm 6.9e-4 at 2e-4 but 1.6e-3 at 3e-4, so 2e-4 is
+        the loosest tried that meets it at both speeds. Before issue 12 the default was
+        rtol 1e-6 from zero deflection with finite-difference Jacobians: 69 k
+        right-hand sides a cycle. Pass ``rtol`` for tighter results.
         """
-        return ("Radau", 1e-6) if self.elastic else ("DOP853", 1e-10)
+        return ("Radau", 2e-4) if self.elastic else ("DOP853", 1e-10)
 
     # ------------------------------------------------------- elastic pieces
     def _setup_modes(self) -> None:
@@ -745,12 +755,14 @@ class CrankSlider:
             return StationKinematics(self._rigid_jz, np.full(len(STATIONS), th))
         m, d = self.model, self.data
         P.joint_jacobians(m, d, q)
-        jz = np.empty((len(STATIONS), self.nv))
+        # a station's angular velocity (world axes) is the sum of the world
+        # joint-Jacobian columns of the joints supporting it: one read of
+        # the joint Jacobians instead of a frame Jacobian per station
+        jz = P.joint_jacobians_world(d)[5] * self._station_support
         ang = np.empty(len(STATIONS))
         root = float(q[self.i_crank])
         c, s = math.cos(root), math.sin(root)
         for k, fid in enumerate(self._station_ids):
-            jz[k] = P.frame_jacobian_cached(m, d, fid)[5]
             r = d.oMf[fid].rotation
             # rotation about K relative to the root: (Rz(root)^T R) [1, 0], [0, 0]
             ang[k] = root + math.atan2(-s * r[0, 0] + c * r[1, 0], c * r[0, 0] + s * r[1, 0])

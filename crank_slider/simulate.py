@@ -11,7 +11,16 @@ largest closure residual seen at the output samples is reported.
 Integrator (rigid plant): DOP853, explicit 8th order. The rigid mechanism is
 not stiff; measured on these machines it needed fewer right-hand sides at
 rtol 1e-10 than Radau or BDF, which also damp oscillations numerically
-(CONVENTIONS.md). Any ``solve_ivp`` method can be passed.
+(CONVENTIONS.md). Elastic plant: Radau with the modal Jacobian (see
+:attr:`CrankSlider.default_integrator`). Any ``solve_ivp`` method, or any
+object with the :class:`~crank_slider.integrators.Integrator` interface, can
+be passed as ``method``: the right-hand side and its Jacobian are
+:class:`~crank_slider.dynamics.PlantODE`, not a closure in here.
+
+Runs end as failures, never as "completed", when the crank stalls or
+reverses (``min_speed_fraction``) or the right-hand-side / wall-clock budget
+(``max_nfev``, ``max_wall_time``) is spent; ``events`` stop them as in
+``solve_ivp``.
 """
 
 from __future__ import annotations

@@ -257,3 +257,23 @@ def test_every_signal_has_a_unit_and_plots_label_it(plant):
     assert [a.get_ylabel() for a in ax] == ["theta_dot (rad/s)", "T_f (N m)",
                                             "y1_ddot (rad/s^2)"]
     plt.close("all")
+
+
+@pytest.mark.slow
+def test_default_integrator_meets_the_modal_accuracy_criterion(plant):
+    # issue 12's criterion for simulate's defaults: modal coordinates q1..q4
+    # within 1e-3 of their amplitude (max |error| / max |reference|) against
+    # a tight reference (DOP853 rtol 1e-10, explicit: no numerical damping)
+    # from the same default start. Window: 300 -> 420 deg at 1432 rpm,
+    # through firing TDC, where the modes are excited hardest (over a whole
+    # cycle benchmarks/bench_tolerance.py measured 8.6e-4 worst).
+    w = 150.0
+    kw = dict(theta0=math.radians(300.0), theta_dot0=w, load=31.0)
+    t_end = math.radians(120.0) / w
+    r = simulate(plant, (0.0, t_end), **kw)
+    ref = simulate(plant, (0.0, t_end), method="DOP853", rtol=1e-10, **kw)
+    assert r.success and ref.success
+    assert r.stats["method"] == "Radau" and r.stats["start"] == "stiff-static"
+    for name in ("q1", "q2", "q3", "q4"):
+        a, b = r.signals[name], ref.signals[name]
+        assert np.max(np.abs(a - b)) < 1e-3 * np.max(np.abs(b)), name

@@ -323,3 +323,59 @@ def test_initial_deflection_starts(elastic_plant):
     assert np.array_equal(q, q0) and info["modes_static"] == 0
     with pytest.raises(SimulationError, match="start"):
         simulate(plant, (0.0, 1e-4), theta_dot0=W, start="hot")
+
+
+def test_modal_jacobian_against_finite_differences(elastic_plant):
+    # da/dq ~ -A K, da/dv ~ -A C against central differences of the full
+    # right-hand side at a deflected firing state (365 deg, all modes
+    # quasi-static). Measured: the elastic columns of da/dq agree to 1.9e-4
+    # (Frobenius, relative), each column to 4.6e-3; the whole da/d(q, v)
+    # block to 1.9e-4. da/dv alone differs by ~6 %: the gyroscopic and
+    # friction-rate terms it leaves out are small next to the stiffness
+    # terms that make the plant stiff, which is all Radau's Newton needs.
+    from crank_slider.dynamics import initial_deflection
+    from crank_slider.gas import WiebeDieselPressure
+
+    plant = elastic_plant
+    ode = PlantODE(plant, Forcing(WiebeDieselPressure.for_engine(P0), P0.crankcase_pressure,
+                                  31.0, True))
+    q, v = plant.assemble(math.radians(365.0), W)
+    q, v, _ = initial_deflection(ode, 0.0, q, v, start="static")
+    y = np.concatenate([q, v, np.zeros(ode.nw)])
+    jm = ode.jac(0.0, y)
+    jf = ode.finite_difference_jacobian(0.0, y)
+    nq, nv = plant.nq, plant.nv
+    k = plant.elastic_joint_indices
+    dq_m, dq_f = jm[nq:nq + nv][:, k], jf[nq:nq + nv][:, k]
+    assert np.linalg.norm(dq_m - dq_f) < 1e-3 * np.linalg.norm(dq_f)
+    col = np.abs(dq_m - dq_f).max(axis=0) / np.abs(dq_f).max(axis=0)
+    assert col.max() < 2e-2
+    a_m, a_f = jm[nq:nq + nv, :nq + nv], jf[nq:nq + nv, :nq + nv]
+    assert np.linalg.norm(a_m - a_f) < 1e-3 * np.linalg.norm(a_f)
+    dv_m, dv_f = jm[nq:nq + nv, nq:nq + nv], jf[nq:nq + nv, nq:nq + nv]
+    assert np.linalg.norm(dv_m - dv_f) < 0.2 * np.linalg.norm(dv_f)
+    # dq/dt = v exactly; the works' columns are empty in both
+    assert np.array_equal(jm[:nq, nq:nq + nv], np.eye(nq))
+    assert np.all(jf[:, nq + nv:] == 0.0) and np.all(jm[:, nq + nv:] == 0.0)
+
+
+def test_station_kinematics_against_frame_jacobians(elastic_plant):
+    # the support-masked joint Jacobian rows and the angles against
+    # Pinocchio's own frame Jacobians and the plant's station_angles at a
+    # deflected state: the same numbers to round-off (1e-12)
+    from crank_slider import _pin as Pn
+    from crank_slider.plant import STATIONS
+
+    plant = elastic_plant
+    rng = np.random.default_rng(5)
+    q, _ = plant.assemble(1.1, W)
+    q[plant.elastic_joint_indices] += rng.normal(scale=1e-3,
+                                                size=plant.elastic_joint_indices.size)
+    q = plant.project_position(q)
+    kin = plant.station_kinematics(q)
+    ang = plant.station_angles(q)
+    for k, name in enumerate(STATIONS):
+        fid = plant.station_frames[name]
+        ref = Pn.frame_jacobian(plant.model, plant.data, q, fid)[5]
+        assert np.max(np.abs(kin.jz[k] - ref)) < 1e-12 * np.max(np.abs(ref))
+        assert kin.angles[k] == pytest.approx(ang[name], abs=1e-12)
