@@ -72,7 +72,7 @@ class Integrator(Protocol):
         ...  # pragma: no cover
 
 
-_IMPLICIT = ("Radau", "BDF", "LSODA")
+_IMPLICIT = ("Radau", "BDF")  # LSODA takes neither jac_sparsity nor, here, the modal jac
 
 
 class SolveIvp:
@@ -83,7 +83,7 @@ class SolveIvp:
     method : str
         ``"Radau"``, ``"BDF"``, ``"LSODA"``, ``"DOP853"``, ``"RK45"``, ``"RK23"``.
     jacobian : {"modal", "finite-difference"}
-        For the implicit methods: the plant's modal Jacobian (``ode.jac``:
+        For Radau and BDF: the plant's modal Jacobian (``ode.jac``:
         da/dq ~ -A K, da/dv ~ -A C) or scipy's finite differences (with the
         works' columns marked empty). "modal" needs an elastic plant; the
         rigid plant always uses finite differences.
@@ -105,8 +105,7 @@ class SolveIvp:
     def _options(self, ode) -> dict:
         opts = dict(self.options)
         if self.method in _IMPLICIT and "jac" not in opts and "jac_sparsity" not in opts:
-            if self.jacobian == "modal" and getattr(ode.plant, "elastic", False) \
-                    and self.method != "LSODA":
+            if self.jacobian == "modal" and getattr(ode.plant, "elastic", False):
                 opts["jac"] = ode.jac
             else:
                 # no derivative depends on the work accumulators: their columns

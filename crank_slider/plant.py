@@ -601,7 +601,7 @@ class CrankSlider:
 
         Rigid plant: DOP853 at rtol 1e-10 (not stiff; explicit high order was
         cheapest in right-hand sides per revolution). Elastic plant: Radau at
-        rtol 2e-4 with the modal Jacobian (``PlantODE.jac``), from
+        rtol 1e-4 with the modal Jacobian (``PlantODE.jac``), from
         ``simulate``'s default start (lumped modes above 3 kHz quasi-static).
         The lumped shaft's highest modes reach ~1e5 Hz, so an explicit method
         is held to ~10 us steps by stability (DOP853 at rtol 1e-10: 187 k
@@ -613,11 +613,27 @@ class CrankSlider:
         4.0e-4 at 2e-4 (5.4 k right-hand sides), 8.6e-4 at 3e-4 (4.8 k),
         1.6e-4 at 1e-4 (6.4 k), 5.5e-3 at 1e-3 (2.9 k), 7e-6 at 1e-5
         (12.9 k); at 700 rpm 6.9e-4 at 2e-4 but 1.6e-3 at 3e-4, so 2e-4 is
-        the loosest tried that meets it at both speeds. Before issue 12 the default was
+        the loosest tried that meets it at both speeds. The closure residual
+        (below 1e-9 m in the physics tests) then needs 1e-4 with 15-degree
+        projections (:attr:`default_projection_deg`), the default. Before issue 12 the default was
         rtol 1e-6 from zero deflection with finite-difference Jacobians: 69 k
         right-hand sides a cycle. Pass ``rtol`` for tighter results.
         """
-        return ("Radau", 2e-4) if self.elastic else ("DOP853", 1e-10)
+        return ("Radau", 1e-4) if self.elastic else ("DOP853", 1e-10)
+
+    @property
+    def default_projection_deg(self) -> float:
+        """Crank degrees between projections onto the closures that ``simulate`` uses
+        by default: 30 for the rigid plant, 15 for the elastic one.
+
+        With the elastic default integrator the closure drift between
+        projections sets it: over one firing cycle at 1432 rpm the largest
+        closure residual at the samples was 5.5e-10 m with 15-degree chunks
+        at rtol 1e-4 (7.5 k right-hand sides), against 2.4e-9 m with 30-degree
+        chunks (6.4 k) and 5.1e-9 m at rtol 2e-4 (5.4 k); the physics tests
+        hold the residual below 1e-9 m.
+        """
+        return 15.0 if self.elastic else 30.0
 
     # ------------------------------------------------------- elastic pieces
     def _setup_modes(self) -> None:

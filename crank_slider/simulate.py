@@ -275,7 +275,7 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
              t_eval: np.ndarray | None = None, output_step_deg: float = 1.0,
              method: str | Integrator | None = None, rtol: float | None = None,
              atol: float | None = None,
-             project_every_deg: float = 30.0, progress: bool | None = None,
+             project_every_deg: float | None = None, progress: bool | None = None,
              state0: tuple[np.ndarray, np.ndarray] | None = None,
              outputs: str = "all", events=None,
              min_speed_fraction: float | None = MIN_SPEED_FRACTION,
@@ -313,14 +313,16 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
         the :class:`~crank_slider.integrators.Integrator` interface (e.g.
         ``SolveIvp("Radau", jacobian="finite-difference")``). Default: the
         plant's :attr:`~crank_slider.plant.CrankSlider.default_integrator`
-        (rigid: DOP853 at rtol 1e-10; elastic: Radau, see there).
+        (rigid: DOP853 at rtol 1e-10; elastic: Radau at rtol 1e-4, see there).
     rtol, atol, **options
         Tolerances and options of the integrator (``**options`` go to
         ``solve_ivp`` when ``method`` is a name). ``atol`` defaults to
         ``rtol`` times the state's scale, 1e-3 rad or m.
-    project_every_deg : float
+    project_every_deg : float, optional
         Crank angle between projections onto the closures (and solver
-        restarts), degrees at the initial speed.
+        restarts), degrees at the initial speed. Default: the plant's
+        :attr:`~crank_slider.plant.CrankSlider.default_projection_deg` (30
+        for the rigid plant, 15 for the elastic one).
     progress : bool, optional
         Show a progress bar in crank degrees (default: when the run is
         longer than 20 crank revolutions); it stays on screen at the end.
@@ -383,6 +385,8 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
     method = default_method if method is None else method
     rtol = _check_float("rtol", default_rtol if rtol is None else rtol, positive=True)
     output_step_deg = _check_float("output_step_deg", output_step_deg, positive=True)
+    if project_every_deg is None:
+        project_every_deg = plant.default_projection_deg
     project_every_deg = _check_float("project_every_deg", project_every_deg, positive=True)
     if outputs not in ("all", "sensors"):
         raise SimulationError(f"outputs must be 'all' or 'sensors', got {outputs!r}")
