@@ -19,6 +19,7 @@ __all__ = [
     "geometry_from_urdf_string",
     "point_closure",
     "constraint_vectors",
+    "constraint_datas",
     "init_constraint_dynamics",
     "proximal_settings",
     "constraint_dynamics",
@@ -98,6 +99,14 @@ def constraint_vectors(cmodels: list[pin.RigidConstraintModel]):
     return vm, vd
 
 
+def constraint_datas(cmodels):
+    """A StdVec of fresh datas for a StdVec of constraint models."""
+    vd = pin.StdVec_RigidConstraintData()
+    for cm in cmodels:
+        vd.append(cm.createData())
+    return vd
+
+
 def init_constraint_dynamics(model, data, cmodels, cdatas) -> None:
     pin.initConstraintDynamics(model, data, cmodels, cdatas)
 
@@ -137,6 +146,12 @@ def joint_jacobians(model, data, q) -> None:
     """Kinematics and all joint Jacobians at q (for repeated frame_jacobian_cached)."""
     pin.computeJointJacobians(model, data, q)
     pin.updateFramePlacements(model, data)
+
+
+def joint_jacobians_world(data) -> np.ndarray:
+    """The stacked joint Jacobians (6, nv) in world axes of the last :func:`joint_jacobians`
+    (linear rows 0-2, angular rows 3-5)."""
+    return np.asarray(data.J)
 
 
 def frame_jacobian_cached(model, data, fid: int, ref=LOCAL_WORLD_ALIGNED) -> np.ndarray:

@@ -34,6 +34,7 @@ import numpy as np
 
 from . import _pin as P
 from .friction import FrictionComponents, friction_components
+from .model import PlantDescription, Workspace, create_workspace
 from .urdf import ElasticSpec, build_urdf
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -43,7 +44,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from .params import EngineParameters
 
-__all__ = ["CrankSlider", "DynamicsSolution", "AssemblyError"]
+__all__ = ["CrankSlider", "DynamicsSolution", "AssemblyError", "StationKinematics", "STATIONS"]
 
 
 class AssemblyError(RuntimeError):
@@ -76,6 +77,36 @@ class DynamicsSolution:
     constraint_forces: np.ndarray
     iterations: int
     residual: float
+
+
+STATIONS = ("gear", "journal1", "journal2", "flywheel", "pin")
+_GEAR, _J1, _J2, _FLYWHEEL, _PIN = range(len(STATIONS))
+
+
+@dataclass(frozen=True)
+class StationKinematics:
+    """The sensor stations at one configuration (:meth:`CrankSlider.station_kinematics`).
+
+    Attributes
+    ----------
+    jz : ndarray, shape (5, nv)
+        Angular velocity about K (rad/s) of each station per unit joint
+        velocity, rows in the order of ``STATIONS`` (gear, journal1,
+        journal2, flywheel, pin).
+    angles : ndarray, shape (5,)
+        Absolute rotation about K of each station (rad, cumulative).
+    """
+
+    jz: np.ndarray
+    angles: np.ndarray
+
+    def angle(self, name: str) -> float:
+        """Rotation about K (rad) of station ``name``."""
+        return float(self.angles[STATIONS.index(name)])
+
+    def rate(self, name: str, v: np.ndarray) -> float:
+        """Angular velocity about K (rad/s) of station ``name`` at joint velocities v."""
+        return float(self.jz[STATIONS.index(name)] @ v)
 
 
 def _over_angles(fn: Callable[[float], float], theta: ArrayLike) -> float | np.ndarray:
@@ -119,6 +150,12 @@ class CrankSlider:
     constraint_models, constraint_datas : StdVec of RigidConstraintModel / Data
     urdf : str
         The URDF text the model was built from.
+    description : PlantDescription
+        Immutable, picklable: what built this plant (``description.build()``
+        rebuilds it, e.g. in another process; the plant pickles as it).
+    workspace : Workspace
+        Pinocchio Data, constraint datas and solver settings the algorithms
+        write into (``data``, ``constraint_datas`` and ``prox`` read it).
     """
 
     def __init__(self, params: EngineParameters, elastic: bool = True, *,
@@ -136,7 +173,6 @@ class CrankSlider:
         self.urdf = build_urdf(params, elastic=self.elastic, spec=self.spec)
         self.model = P.model_from_urdf_string(self.urdf)
         self.model.gravity.linear = np.array([-params.gravity, 0.0, 0.0])
-        self.data = self.model.createData()
         self.visual_model = P.geometry_from_urdf_string(self.model, self.urdf)
         m = self.model
         if m.nq != m.nv:  # every joint is revolute or prismatic with wide limits
@@ -171,6 +207,16 @@ class CrankSlider:
             st = dict.fromkeys(("gear", "journal1", "journal2", "flywheel", "pin"),
                                P.frame_id(m, "crank"))
         self.station_frames = st
+        self._station_ids = [st[k] for k in STATIONS]
+        # 1 where a joint velocity moves the station's body (its support chain)
+        self._station_support = np.zeros((len(STATIONS), self.nv))
+        for k, fid in enumerate(self._station_ids):
+            for jid in m.supports[m.frames[fid].parentJoint]:
+                if jid > 0:
+                    jm = m.joints[jid]
+                    self._station_support[k, jm.idx_v:jm.idx_v + jm.nv] = 1.0
+        self._rigid_jz = np.zeros((len(STATIONS), self.nv))
+        self._rigid_jz[:, self.i_crank] = 1.0
 
         # closure at the gudgeon pin: piston frame (I, J, K) vs the rod's small end
         kp, kd = baumgarte
@@ -190,15 +236,51 @@ class CrankSlider:
             frames.append((f_shell, f_j2))
         self._closures = closures
         self._closure_frames = frames
-        self.constraint_models, self.constraint_datas = P.constraint_vectors(self._closures)
-        P.init_constraint_dynamics(m, self.data, self.constraint_models, self.constraint_datas)
-        self.prox = P.proximal_settings(solver_accuracy, solver_mu, solver_max_iter)
+        self.constraint_models, _ = P.constraint_vectors(self._closures)
+        self.description = PlantDescription(params, self.elastic, self.spec,
+                                            (float(kp), float(kd)), float(solver_accuracy),
+                                            float(solver_mu), int(solver_max_iter))
+        self.workspace = self.create_workspace()
         self._area = params.piston_area
         self._rigid_plant: CrankSlider | None = None if self.elastic else self
         self._modes = None
         self._damping = None
         if self.elastic:
             self._setup_modes()
+
+    # ------------------------------------------------------ model / workspace
+    @classmethod
+    def from_description(cls, description: PlantDescription) -> CrankSlider:
+        """The plant a :class:`~crank_slider.model.PlantDescription` describes."""
+        return description.build()
+
+    def create_workspace(self) -> Workspace:
+        """A fresh :class:`~crank_slider.model.Workspace` (Pinocchio Data, constraint
+        datas, solver settings) for this model; assign it to ``plant.workspace``
+        to use it (e.g. one per thread on a shared model)."""
+        d = self.description
+        return create_workspace(self.model, self.constraint_models, d.solver_accuracy,
+                                d.solver_mu, d.solver_max_iter)
+
+    @property
+    def data(self):
+        """Pinocchio ``Data`` of the current workspace."""
+        return self.workspace.data
+
+    @property
+    def constraint_datas(self):
+        """Constraint datas (StdVec of RigidConstraintData) of the current workspace."""
+        return self.workspace.constraint_datas
+
+    @property
+    def prox(self):
+        """Proximal solver settings of the current workspace."""
+        return self.workspace.prox
+
+    def __reduce__(self):
+        # a plant pickles as its description and is rebuilt on loading (the
+        # Pinocchio objects themselves are rebuilt, not serialised)
+        return (_rebuild, (self.description,))
 
     # ---------------------------------------------------------------- helpers
     def _iv(self, joint: str) -> int:
@@ -431,14 +513,16 @@ class CrankSlider:
         s = self.null_space(q)
         return s[:, list(self.independent).index(self.i_crank)]
 
-    def observe(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> dict[str, float]:
+    def observe(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, *,
+                kinematics: StationKinematics | None = None) -> dict[str, float]:
         """Rigid crank motion, modal coordinates, sensors and piston kinematics at one state.
 
         Keys: ``theta``, ``theta_dot``, ``theta_ddot`` (rad, rad/s, rad/s^2:
         the mass-weighted mean rotation of the crankshaft for the elastic
         plant), ``q1``.. and ``q1_dot``.. (modal coordinates, rad, rad/s),
         ``y1``, ``y2``, ``y3`` and their ``_dot`` (sensors, rad, rad/s),
-        ``piston_position`` (m), ``piston_velocity`` (m/s).
+        ``piston_position`` (m), ``piston_velocity`` (m/s). ``kinematics``:
+        the state's :meth:`station_kinematics`, if already computed.
         """
         out = {"piston_position": float(q[self.i_piston]),
                "piston_velocity": float(v[self.i_piston])}
@@ -463,16 +547,42 @@ class CrankSlider:
         for i in range(self.n_output_modes):
             out[f"q{i + 1}"] = float(self._p_modes[i] @ x)
             out[f"q{i + 1}_dot"] = float(self._p_modes[i] @ xd)
-        ang = self.station_angles(q)
-        rates = self.station_rates(q, v)
-        out["y1"], out["y2"] = ang["gear"], ang["flywheel"]
-        out["y3"] = ang["gear"] - ang["journal1"]
-        out["y1_dot"], out["y2_dot"] = rates["gear"], rates["flywheel"]
-        out["y3_dot"] = rates["gear"] - rates["journal1"]
+        kin = self.station_kinematics(q) if kinematics is None else kinematics
+        ang = kin.angles
+        rates = kin.jz @ v
+        out["y1"], out["y2"] = float(ang[_GEAR]), float(ang[_FLYWHEEL])
+        out["y3"] = float(ang[_GEAR] - ang[_J1])
+        out["y1_dot"], out["y2_dot"] = float(rates[_GEAR]), float(rates[_FLYWHEEL])
+        out["y3_dot"] = float(rates[_GEAR] - rates[_J1])
         acc = self.station_accelerations(q, v, a)
         out["y1_ddot"], out["y2_ddot"] = acc["gear"], acc["flywheel"]
         out["y3_ddot"] = acc["gear"] - acc["journal1"]
         return out
+
+    def _closure_from_frames(self, jacobian: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        """(closure residual (rows,) in m, closure Jacobian (rows, nv) or None) from the
+        frame placements and joint Jacobians already in ``data`` (after
+        :meth:`station_kinematics` for the elastic plant, ``P.joint_jacobians``
+        otherwise): the same quantities as :meth:`closure_residual` and
+        :meth:`closure_jacobian` without another kinematics pass."""
+        m, d = self.model, self.data
+        res, rows = [], []
+        for f1, f2 in self._closure_frames:
+            o1, o2 = d.oMf[f1], d.oMf[f2]
+            r1t = o1.rotation.T
+            res.append(r1t @ (o2.translation - o1.translation))
+            if jacobian:
+                rows.append(r1t @ (P.frame_jacobian_cached(m, d, f2)[:3]
+                                   - P.frame_jacobian_cached(m, d, f1)[:3]))
+        return np.concatenate(res), (np.vstack(rows) if jacobian else None)
+
+    def _rigid_direction_from_jacobian(self, jac: np.ndarray) -> np.ndarray:
+        """:meth:`rigid_direction` from the closure Jacobian at the state."""
+        jd = jac[:, self.dependent]
+        s = np.zeros(self.nv)
+        s[self.i_crank] = 1.0
+        s[self.dependent] = -np.linalg.solve(jd, jac[:, self.i_crank])
+        return s
 
     def sensors(self, q: np.ndarray) -> tuple[float, float, float]:
         """Sensor angles (eq. 14) in rad: y1 at the gear end, y2 at the flywheel
@@ -483,7 +593,7 @@ class CrankSlider:
         ang = self.station_angles(q)
         return ang["gear"], ang["flywheel"], ang["gear"] - ang["journal1"]
 
-    n_output_modes = 3
+    n_output_modes = 4
 
     @property
     def default_integrator(self) -> tuple[str, float]:
@@ -491,20 +601,39 @@ class CrankSlider:
 
         Rigid plant: DOP853 at rtol 1e-10 (not stiff; explicit high order was
         cheapest in right-hand sides per revolution). Elastic plant: Radau at
-        rtol 1e-6. The lumped shaft's highest modes reach ~1e5 Hz, so an
-        explicit method is held to ~10 us steps by stability. Measured over
-        one firing engine cycle at 1432 rpm from zero deflection (0.5 % modal
-        damping), Radau at rtol 1e-6 took 12.7 s (69 k right-hand sides)
-        against 20.4 s (202 k) for DOP853 at 1e-8, and agreed with it to
-        1.2e-8 relative in q1, 4e-7 in q2 and 2e-10 in crank speed; over the
-        first half revolution alone, where the start-up ringing of the
-        lightly damped lumped modes sets Radau's step, DOP853 was ahead
-        (8.6 s against 10.4 s) and BDF at 1e-6 took 77 s. Radau's step is
-        set by accuracy on the excited modes, which keeps the modes below
-        3 kHz resolved (tests/test_elastic_plant.py checks this). (At 2 %
-        damping: 5.4 s against 9.1 s over half a revolution.)
+        rtol 1e-4 with the modal Jacobian (``PlantODE.jac``), from
+        ``simulate``'s default start (lumped modes above 3 kHz quasi-static).
+        The lumped shaft's highest modes reach ~1e5 Hz, so an explicit method
+        is held to ~10 us steps by stability (DOP853 at rtol 1e-10: 187 k
+        right-hand sides a cycle). The tolerance is the loosest that meets
+        the accuracy criterion of issue 12 - modal coordinates q1..q4 within
+        1e-3 of their amplitude against DOP853 at rtol 1e-10, one firing
+        cycle, load 31 N m (``benchmarks/bench_tolerance.py``,
+        ``benchmarks/tolerance_*.json``). Worst of q1..q4 at 1432 rpm:
+        4.0e-4 at 2e-4 (5.4 k right-hand sides), 8.6e-4 at 3e-4 (4.8 k),
+        1.6e-4 at 1e-4 (6.4 k), 5.5e-3 at 1e-3 (2.9 k), 7e-6 at 1e-5
+        (12.9 k); at 700 rpm 6.9e-4 at 2e-4 but 1.6e-3 at 3e-4, so 2e-4 is
+        the loosest tried that meets it at both speeds. The closure residual
+        (below 1e-9 m in the physics tests) then needs 1e-4 with 15-degree
+        projections (:attr:`default_projection_deg`), the default. Before issue 12 the default was
+        rtol 1e-6 from zero deflection with finite-difference Jacobians: 69 k
+        right-hand sides a cycle. Pass ``rtol`` for tighter results.
         """
-        return ("Radau", 1e-6) if self.elastic else ("DOP853", 1e-10)
+        return ("Radau", 1e-4) if self.elastic else ("DOP853", 1e-10)
+
+    @property
+    def default_projection_deg(self) -> float:
+        """Crank degrees between projections onto the closures that ``simulate`` uses
+        by default: 30 for the rigid plant, 15 for the elastic one.
+
+        With the elastic default integrator the closure drift between
+        projections sets it: over one firing cycle at 1432 rpm the largest
+        closure residual at the samples was 5.5e-10 m with 15-degree chunks
+        at rtol 1e-4 (7.5 k right-hand sides), against 2.4e-9 m with 30-degree
+        chunks (6.4 k) and 5.1e-9 m at rtol 2e-4 (5.4 k); the physics tests
+        hold the residual below 1e-9 m.
+        """
+        return 15.0 if self.elastic else 30.0
 
     # ------------------------------------------------------- elastic pieces
     def _setup_modes(self) -> None:
@@ -624,6 +753,37 @@ class CrankSlider:
                 for name, fid in self.station_frames.items()}
 
     # ------------------------------------------------------------------ forces
+    def station_kinematics(self, q: np.ndarray) -> StationKinematics:
+        """One kinematics pass at ``q``: the stations' angles and angular-velocity rows.
+
+        Runs Pinocchio's kinematics and joint Jacobians once; the forces, the
+        gas pressure's crank angle and the sensors of the same state read
+        from the result (and from ``data``, which holds this pass afterwards:
+        frame placements at ``q``).
+
+        Parameters
+        ----------
+        q : ndarray, shape (nq,)
+            Joint positions (rad, m).
+        """
+        if not self.elastic:
+            th = float(q[self.i_crank])
+            return StationKinematics(self._rigid_jz, np.full(len(STATIONS), th))
+        m, d = self.model, self.data
+        P.joint_jacobians(m, d, q)
+        # a station's angular velocity (world axes) is the sum of the world
+        # joint-Jacobian columns of the joints supporting it: one read of
+        # the joint Jacobians instead of a frame Jacobian per station
+        jz = P.joint_jacobians_world(d)[5] * self._station_support
+        ang = np.empty(len(STATIONS))
+        root = float(q[self.i_crank])
+        c, s = math.cos(root), math.sin(root)
+        for k, fid in enumerate(self._station_ids):
+            r = d.oMf[fid].rotation
+            # rotation about K relative to the root: (Rz(root)^T R) [1, 0], [0, 0]
+            ang[k] = root + math.atan2(-s * r[0, 0] + c * r[1, 0], c * r[0, 0] + s * r[1, 0])
+        return StationKinematics(jz, ang)
+
     def throw_angle(self, q: np.ndarray) -> float:
         """Angle of the crank throw (where the piston kinematics are), rad, cumulative."""
         if not self.elastic:
@@ -632,8 +792,89 @@ class CrankSlider:
         P.update_frames(self.model, self.data)
         return self._station_angle_cached(q, self.station_frames["pin"])
 
+    def _applied_scalars(self, kin: StationKinematics, v: np.ndarray, p_gas: float,
+                         t_load: float, friction: bool
+                         ) -> tuple[FrictionComponents, float, np.ndarray]:
+        """(friction terms, piston force along I in N, torques at the stations in N m).
+
+        The one place where each applied force is put where the paper
+        applies it (eq. 6-7): gas and the ring and skirt friction on the
+        piston; load at the flywheel; valve train at the crank gear;
+        auxiliaries and loaded bearings half at each main journal.
+        """
+        p = self.params
+        v_p = float(v[self.i_piston])
+        if friction:
+            fric = friction_components(p.friction, bore=p.bore,
+                                       journal_diameter=p.journal_diameter,
+                                       crank_radius=p.crank_radius,
+                                       theta=float(kin.angles[_PIN]),
+                                       theta_dot=float(kin.jz[_PIN] @ v),
+                                       piston_velocity=v_p, pressure=p_gas)
+        else:
+            fric = _NO_FRICTION
+        f_piston = -p_gas * self._area + fric.ring_boundary + fric.ring_viscous + fric.skirt
+        half = 0.5 * (fric.auxiliaries + fric.loaded_bearings)
+        torques = np.array([fric.valve_train, half, half, -t_load, 0.0])
+        return fric, f_piston, torques
+
+    def _elastic_forces(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(spring, damping) generalized forces, shape (nv,) each (zeros if rigid)."""
+        springs = np.zeros(self.nv)
+        if not self.elastic:
+            return springs, springs.copy()
+        idx = self.elastic_joint_indices
+        springs[idx] = -self.joint_stiffness * q[idx]
+        return springs, -(self._damping @ v)
+
+    def applied_forces(self, q: np.ndarray, v: np.ndarray, p_gas: float, t_load: float, *,
+                       friction: bool = True, kinematics: StationKinematics | None = None
+                       ) -> tuple[np.ndarray, np.ndarray, FrictionComponents]:
+        """Generalized forces and the power of each force: the right-hand side's inputs.
+
+        The fast companion of :meth:`generalized_forces` (same forces, no
+        per-part vectors).
+
+        Parameters
+        ----------
+        q, v : ndarray, shape (nq,), (nv,)
+            State (rad, m; rad/s, m/s).
+        p_gas : float
+            Pressure difference across the piston in Pa.
+        t_load : float
+            Load torque in N m at the flywheel, positive resisting rotation.
+        friction : bool
+            False sets every friction term to zero.
+        kinematics : StationKinematics, optional
+            The state's :meth:`station_kinematics`, if already computed.
+
+        Returns
+        -------
+        tau : ndarray, shape (nv,)
+            Generalized forces (N m, N), gravity excluded; springs and
+            damping included.
+        power : ndarray, shape (len(WORK_NAMES),)
+            Power of each force in W, in the order of ``WORK_NAMES`` (gas,
+            load, each friction term, damping).
+        fric : FrictionComponents
+        """
+        kin = self.station_kinematics(q) if kinematics is None else kinematics
+        fric, f_piston, torques = self._applied_scalars(kin, v, p_gas, t_load, friction)
+        springs, damping = self._elastic_forces(q, v)
+        tau = springs + damping + kin.jz.T @ torques
+        tau[self.i_piston] += f_piston
+        w = kin.jz @ v
+        v_p = float(v[self.i_piston])
+        w_half = 0.5 * (w[_J1] + w[_J2])
+        power = np.array([-p_gas * self._area * v_p, -t_load * w[_FLYWHEEL],
+                          fric.ring_boundary * v_p, fric.ring_viscous * v_p, fric.skirt * v_p,
+                          fric.valve_train * w[_GEAR], fric.auxiliaries * w_half,
+                          fric.loaded_bearings * w_half, float(damping @ v)])
+        return tau, power, fric
+
     def generalized_forces(self, q: np.ndarray, v: np.ndarray, p_gas: float, t_load: float,
-                           *, friction: bool = True
+                           *, friction: bool = True,
+                           kinematics: StationKinematics | None = None
                            ) -> tuple[np.ndarray, dict[str, np.ndarray], FrictionComponents]:
         """Generalized forces (gravity excluded) and their parts.
 
@@ -648,6 +889,8 @@ class CrankSlider:
             Load torque in N m at the flywheel, positive resisting rotation.
         friction : bool
             False sets every friction term to zero.
+        kinematics : StationKinematics, optional
+            The state's :meth:`station_kinematics`, if already computed.
 
         Returns
         -------
@@ -662,51 +905,74 @@ class CrankSlider:
         fric : FrictionComponents
             The friction forces (N) and torques (N m) themselves.
         """
-        p = self.params
         nv = self.nv
-        v_p = float(v[self.i_piston])
-        if self.elastic:
-            m, d = self.model, self.data
-            P.joint_jacobians(m, d, q)
-            jz = {k: P.frame_jacobian_cached(m, d, fid)[5]
-                  for k, fid in self.station_frames.items()}
-            theta = self._station_angle_cached(q, self.station_frames["pin"])
-            theta_dot = float(jz["pin"] @ v)
-        else:
-            e = np.zeros(nv)
-            e[self.i_crank] = 1.0
-            jz = dict.fromkeys(self.station_frames, e)
-            theta = float(q[self.i_crank])
-            theta_dot = float(v[self.i_crank])
-        if friction:
-            fric = friction_components(p.friction, bore=p.bore,
-                                       journal_diameter=p.journal_diameter,
-                                       crank_radius=p.crank_radius, theta=theta,
-                                       theta_dot=theta_dot, piston_velocity=v_p, pressure=p_gas)
-        else:
-            fric = FrictionComponents(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        kin = self.station_kinematics(q) if kinematics is None else kinematics
+        fric, _, torques = self._applied_scalars(kin, v, p_gas, t_load, friction)
+        jz = kin.jz
         parts: dict[str, np.ndarray] = {}
         gas = np.zeros(nv)
         gas[self.i_piston] = -p_gas * self._area
         parts["gas"] = gas
-        parts["load"] = -t_load * jz["flywheel"]
+        parts["load"] = torques[_FLYWHEEL] * jz[_FLYWHEEL]
         for name in ("ring_boundary", "ring_viscous", "skirt"):
             f = np.zeros(nv)
             f[self.i_piston] = getattr(fric, name)
             parts[name] = f
-        parts["valve_train"] = float(fric.valve_train) * jz["gear"]
-        half = 0.5 * (jz["journal1"] + jz["journal2"])
+        parts["valve_train"] = float(fric.valve_train) * jz[_GEAR]
+        half = 0.5 * (jz[_J1] + jz[_J2])
         parts["auxiliaries"] = float(fric.auxiliaries) * half
         parts["loaded_bearings"] = float(fric.loaded_bearings) * half
         if self.elastic:
-            springs = np.zeros(nv)
-            idx = self.elastic_joint_indices
-            springs[idx] = -self.joint_stiffness * q[idx]
-            parts["springs"] = springs
-            parts["damping"] = -(self._damping @ v)
+            parts["springs"], parts["damping"] = self._elastic_forces(q, v)
         tau = sum(parts.values())
         return tau, parts, fric
 
+    # ------------------------------------------------- linearised dynamics
+    def stiffness_matrix(self) -> np.ndarray:
+        """Joint stiffness matrix K, (nv, nv), N m/rad and N/m (zeros if rigid)."""
+        k = np.zeros((self.nv, self.nv))
+        k[self.elastic_joint_indices, self.elastic_joint_indices] = self.joint_stiffness
+        return k
+
+    def damping_matrix(self) -> np.ndarray:
+        """Structural damping matrix C, (nv, nv), N m s/rad and N s/m (zeros if rigid)."""
+        return np.zeros((self.nv, self.nv)) if self._damping is None else self._damping.copy()
+
+    def constrained_inverse_mass(self, q: np.ndarray) -> np.ndarray:
+        """A = M^-1 - M^-1 G^T (G M^-1 G^T)^-1 G M^-1 at ``q``, shape (nv, nv).
+
+        The map from generalized forces to joint accelerations under the
+        closures (G the closure Jacobian): da/dtau of the constrained
+        dynamics. Its block on the independent joints is the inverse of the
+        reduced mass matrix S^T M S.
+        """
+        import scipy.linalg as sla
+
+        m = self.mass_matrix(q)
+        g = self.closure_jacobian(q)
+        c = sla.cho_factor(m)
+        mi_gt = sla.cho_solve(c, g.T)
+        schur = g @ mi_gt
+        mi = sla.cho_solve(c, np.eye(self.nv))
+        return mi - mi_gt @ np.linalg.solve(schur, mi_gt.T)
+
+    def crank_projection(self) -> tuple[np.ndarray, np.ndarray]:
+        """(indices, weights) with theta = weights @ q[indices] (rad), the rigid crank angle.
+
+        The same weights give theta_dot from v and theta_ddot from a. For
+        the elastic plant theta is the mass-weighted mean rotation of the
+        crankshaft (as :meth:`observe`); for the rigid plant the crank joint.
+        """
+        if not self.elastic:
+            return np.array([self.i_crank]), np.array([1.0])
+        return self._modes.dofs.copy(), self._p_theta.copy()
+
+
+_NO_FRICTION = FrictionComponents(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def _rebuild(description: PlantDescription) -> CrankSlider:
+    return description.build()
 
 FRICTION_TERMS = ("ring_boundary", "ring_viscous", "skirt", "valve_train", "auxiliaries",
                   "loaded_bearings")
