@@ -540,8 +540,10 @@ def simulate_bench(params: EngineParameters, *, rpm: float, load, cycles: int,
         Cylinder pressure, as for ``simulate`` (default: the firing diesel).
     lead_deg : float
         Crank degrees simulated before the record's first row (at y1 = 0,
-        gas-exchange TDC) [1, 360]; the run starts from zero elastic
-        deflection there, so its start-up ringing decays before the record.
+        gas-exchange TDC) [1, 360]; the run starts there with ``simulate``'s
+        default start (stiff lumped modes quasi-static, the modes below 3 kHz
+        from zero deflection), so part of their start-up ringing is inside
+        the record: score over a later cycle.
     dense_deg : float
         Step of the dense sensor output, crank deg at the initial speed
         (0, 0.2]; the interpolation accuracy of the default is in the module

@@ -150,7 +150,10 @@ def simulate_case_plant(case: int, *, params: EngineParameters | None = None,
     t_end = cycles * 4 * math.pi / (0.85 * w0)  # the engine slows: margin for >= cycles
     dt = 1.0 / sample_rate
     t_s = np.arange(0.0, t_end + 0.5 * dt, dt)
-    sim = simulate(plant, (0.0, t_s[-1]), theta_dot0=w0, load=load, t_eval=t_s,
+    # the paper's eq. 29: the detailed plant starts from zero elastic
+    # deflection and rate (simulate's default starts the stiff lumped modes
+    # quasi-statically)
+    sim = simulate(plant, (0.0, t_s[-1]), theta_dot0=w0, load=load, t_eval=t_s, start="zero",
                    outputs="sensors", progress=progress)
     if not sim.success:
         raise RuntimeError(f"plant simulation failed: {sim.message}")

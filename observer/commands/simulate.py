@@ -52,6 +52,7 @@ def _figure(res, path):
 
 def run(args) -> int:
     from crank_slider import CrankSlider
+    from crank_slider.events import crank_angle_event
     from crank_slider.simulate import simulate
 
     params = load_params(args.params)
@@ -62,13 +63,22 @@ def run(args) -> int:
     with out:
         gas = None if args.no_gas else "default"
         w0 = rpm * math.pi / 30
-        t_end = cycles * 4 * math.pi / w0
+        # --cycles is crank angle: the run ends on an angle event at 720 deg x
+        # cycles; the time span only bounds it (the engine may slow, to half
+        # its initial speed on average; a stall is reported as a failure)
+        t_end = 2.0 * cycles * 4 * math.pi / w0
         kind = "elastic" if args.elastic else "rigid"
         stage(args, f"building the {kind} plant")
         plant = CrankSlider(params, elastic=args.elastic)
         stage(args, f"simulating {cycles:g} engine cycle(s) from {rpm:g} rpm, load {load:g} N m")
+        end = crank_angle_event(plant, 4 * math.pi * cycles, terminal=True, direction=1)
         res = simulate(plant, (0.0, t_end), theta_dot0=w0, load=load, gas=gas,
-                       progress=not args.quiet)
+                       progress=not args.quiet, events=[end])
+        reached = bool(res.success and len(res.t_events[0]))
+        if res.success and not reached:
+            raise RunFailed(f"the engine covered {math.degrees(res.theta[-1]):.0f} of the "
+                            f"{720 * cycles:g} deg asked in {t_end:.3g} s (it slowed below "
+                            f"half its initial speed on average); {state_line(res)}")
         check_interrupted()
         stage(args, "writing the results")
         write_csv(out.file("simulation.csv"), res.t, res.signals)
@@ -76,7 +86,7 @@ def run(args) -> int:
         with atomic_path(out.file("simulation.npz")) as tmp:
             res.save(tmp)  # its own temp file inside; atomic_path sets the mode (0644)
         settings = {"rpm": rpm, "cycles": cycles, "load_N_m": load, "plant": kind,
-                    "gas": gas or "none", "t_end_s": t_end}
+                    "gas": gas or "none", "t_limit_s": t_end, "end": "720 deg x cycles"}
         write_settings(out.file("settings.toml"), params, NAME, settings,
                        {"success": bool(res.success), "message": res.message})
         check_interrupted()
