@@ -1,0 +1,505 @@
+"""Sweeps on a distributed engine: many points, one tidy table, resumable.
+
+``crank-slider sweep SPEC.toml --out DIR`` (:mod:`observer.commands.sweep`)
+runs here. A sweep generalises :func:`observer.studies.method_table`: one
+plant run per operating point, every sensor condition acquired from it,
+every method through :func:`observer.pipeline.estimate` on the record
+alone, compared with the truth (:func:`observer.metrics.compare`) only
+afterwards.
+
+SPEC.toml schema
+----------------
+Top-level keys (all optional except ``points`` and ``conditions``)::
+
+    engine = "engine.toml"        # engine file (SI units), relative to the spec;
+                                  # default: EngineParameters.default()
+    methods = ["raw", "kalman"]   # subset of observer.pipeline.METHODS; default: all
+    nominal_factors = [0.8]       # nominal / engine parameters, each 0.5 .. 1.5; default [0.8]
+    seeds = [0]                   # bench-noise seeds, integers 0 .. 2**63-1; default [0]
+
+    [[points]]                    # operating points, at least one
+    name = "case 2"               # optional, default "<rpm> rpm, <load> N m"
+    rpm = 1432.0                  # initial crank speed, rpm, 50 .. 10000
+    load = 31.0                   # constant load torque, N m (resisting), -1000 .. 1000
+    cycles = 4                    # engine cycles of 720 deg recorded, 1 .. 20 (default 4)
+    plant = "elastic"             # "elastic" or "rigid" (default "elastic")
+
+    [[conditions]]                # sensor conditions, at least one
+    name = "realistic 1 deg"      # optional, default "condition <k>"
+    base = "realistic"            # "ideal" | "realistic" | "default" (default "default":
+                                  # the AcquisitionSettings defaults)
+    row_deg = 1.0                 # ... any field of crank_slider.acquisition.
+    clock_hz = 80e6               #     AcquisitionSettings except ``seed`` (from ``seeds``);
+                                  #     clock_hz = 0 means exact edge times (TOML has no None)
+
+Unknown keys are errors; every error is one line naming the key and the
+allowed values (:class:`SpecError`, a ``ParameterError``: exit status 2 on
+the command line).
+
+Tasks and points
+----------------
+:func:`expand` turns a spec into :class:`SweepTask` s, one per plant run
+(one per ``[[points]]`` entry: engine, rpm, load, cycles, plant). A task
+holds plain values only (the engine as its parameter dictionary, the
+conditions as (key, value) pairs; no Pinocchio objects: the models are built
+on the worker) and is computed in one piece by :func:`run_task`: the plant
+run, then every condition x seed x nominal factor x method from it. Its
+rows (:data:`COLUMNS`: one per point and method) are the sweep's table.
+
+Storage and resume
+------------------
+Each finished task is stored at once as ``DIR/tasks/<key>.json``
+(:func:`task_key`: a hash of the task description and the package version;
+written atomically), so an interrupted sweep resumes without redoing
+finished tasks: :func:`run_sweep` submits only the tasks without a file.
+The final table is ``DIR/sweep.parquet`` (pyarrow) and ``DIR/sweep.csv``.
+
+Engine
+------
+Dask distributed: a ``LocalCluster`` (``n_workers`` processes, one thread
+each, no dashboard, bound to 127.0.0.1) by default, or the user's scheduler
+(``scheduler="tcp://host:port"``; its workers need this package installed).
+Each task runs with one BLAS thread (threadpoolctl). A tqdm bar counts tasks.
+
+Test hook: if the environment variable ``CRANK_SLIDER_SWEEP_LOG`` names a
+file, every task computation appends ``<key> <pid>`` to it on the worker as
+it starts (the test checks that no stored task is computed again).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import numbers
+import os
+import time
+import tomllib
+import warnings
+from collections.abc import Callable, Iterable
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Any
+
+from crank_slider.errors import ParameterError
+
+__all__ = ["SpecError", "SweepSpec", "SweepTask", "PointSpec", "ConditionSpec", "COLUMNS",
+           "load_spec", "parse_spec", "expand", "task_key", "run_task", "noop_task",
+           "run_sweep", "collect", "make_client", "TASKS_DIR", "LOG_ENV"]
+
+TASKS_DIR = "tasks"
+LOG_ENV = "CRANK_SLIDER_SWEEP_LOG"
+PLANTS = ("elastic", "rigid")
+BASES = ("default", "ideal", "realistic")
+
+#: Columns of the sweep table, in order: the point's fields, then the results.
+COLUMNS = ("point", "rpm", "load", "cycles", "plant", "condition", "seed", "nominal_factor",
+           "method", "eps_fe", "eps_fc", "fmep", "fmep_T_fa", "wall_s", "diverged", "error",
+           "task")
+
+
+class SpecError(ParameterError):
+    """A sweep spec is invalid: one line naming the key and the allowed values."""
+
+
+# ------------------------------------------------------------ the spec
+@dataclass(frozen=True)
+class PointSpec:
+    """An operating point: initial speed (rpm), constant load (N m), cycles, plant."""
+
+    name: str
+    rpm: float
+    load: float
+    cycles: int = 4
+    plant: str = "elastic"
+
+
+@dataclass(frozen=True)
+class ConditionSpec:
+    """A sensor condition: a name and AcquisitionSettings fields as sorted (key, value)
+    pairs (``clock_hz`` None for exact times; ``channels`` a tuple)."""
+
+    name: str
+    settings: tuple[tuple[str, Any], ...]
+
+    def acquisition(self, seed: int):
+        """The :class:`~crank_slider.acquisition.AcquisitionSettings` with ``seed``."""
+        from crank_slider.acquisition import AcquisitionSettings
+
+        return AcquisitionSettings(**dict(self.settings), seed=seed)
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A validated spec (:func:`parse_spec`); ``engine`` is the parameter dictionary
+    (SI units, :meth:`EngineParameters.to_dict`) as canonical JSON text."""
+
+    engine_name: str
+    engine: str
+    points: tuple[PointSpec, ...]
+    conditions: tuple[ConditionSpec, ...]
+    methods: tuple[str, ...]
+    nominal_factors: tuple[float, ...]
+    seeds: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class SweepTask:
+    """One plant run and everything computed from it: plain values only (picklable).
+
+    ``engine`` is canonical JSON of the engine parameters (SI units)."""
+
+    engine_name: str
+    engine: str
+    point: PointSpec
+    conditions: tuple[ConditionSpec, ...]
+    methods: tuple[str, ...]
+    nominal_factors: tuple[float, ...]
+    seeds: tuple[int, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["engine"] = json.loads(self.engine)
+        d["conditions"] = [{"name": c.name, "settings": dict(c.settings)}
+                           for c in self.conditions]
+        return d
+
+    @property
+    def n_points(self) -> int:
+        """Rows of the table this task gives (points x methods)."""
+        return (len(self.conditions) * len(self.seeds) * len(self.nominal_factors)
+                * len(self.methods))
+
+
+def _fail(key: str, allowed: str, got: Any) -> SpecError:
+    return SpecError(f"{key}: {allowed}; got {got!r}")
+
+
+def _real(key: str, v: Any, lo: float, hi: float, unit: str = "") -> float:
+    if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v) \
+            or not lo <= v <= hi:
+        raise _fail(key, f"a number from {lo:g} to {hi:g}{' ' + unit if unit else ''}", v)
+    return float(v)
+
+
+def _int(key: str, v: Any, lo: int, hi: int, unit: str = "") -> int:
+    if isinstance(v, bool) or not isinstance(v, numbers.Integral) or not lo <= v <= hi:
+        raise _fail(key, f"an integer from {lo} to {hi}{' ' + unit if unit else ''}", v)
+    return int(v)
+
+
+def _list(key: str, v: Any) -> list:
+    if not isinstance(v, list) or not v:
+        raise _fail(key, "a non-empty list", v)
+    return v
+
+
+def _unknown(where: str, d: dict, known: Iterable[str]) -> None:
+    extra = sorted(set(d) - set(known))
+    if extra:
+        raise SpecError(f"{where}{extra[0]}: unknown key; allowed: {', '.join(sorted(known))}")
+
+
+def _condition(k: int, d: Any) -> ConditionSpec:
+    from crank_slider.acquisition import AcquisitionError, AcquisitionSettings
+
+    where = f"conditions[{k}]"
+    if not isinstance(d, dict):
+        raise _fail(where, "a table", d)
+    names = [f.name for f in fields(AcquisitionSettings) if f.name != "seed"]
+    _unknown(where + ".", d, ["name", "base", *names])
+    base = d.get("base", "default")
+    if base not in BASES:
+        raise _fail(f"{where}.base", f"one of {', '.join(BASES)}", base)
+    fields_ = {k_: v for k_, v in d.items() if k_ not in ("name", "base")}
+    if fields_.get("clock_hz") == 0:
+        fields_["clock_hz"] = None
+    if "channels" in fields_:
+        if not isinstance(fields_["channels"], list):
+            raise _fail(f"{where}.channels", "a list of channel names", fields_["channels"])
+        fields_["channels"] = tuple(fields_["channels"])
+    try:
+        if base == "ideal":
+            s = AcquisitionSettings(**{"rows": "edges", "clock_hz": None, **fields_})
+        elif base == "realistic":
+            s = AcquisitionSettings.realistic(fields_.pop("row_deg", 1.0), **fields_)
+        else:
+            s = AcquisitionSettings(**fields_)
+    except (AcquisitionError, TypeError, ValueError) as exc:
+        raise SpecError(f"{where}: {' '.join(str(exc).split())}") from exc
+    settings = {k_: v for k_, v in asdict(s).items() if k_ != "seed"}
+    settings["channels"] = tuple(settings["channels"])
+    name = d.get("name", f"condition {k}")
+    if not isinstance(name, str) or not name:
+        raise _fail(f"{where}.name", "a non-empty string", name)
+    return ConditionSpec(name, tuple(sorted(settings.items())))
+
+
+def _point(k: int, d: Any) -> PointSpec:
+    where = f"points[{k}]"
+    if not isinstance(d, dict):
+        raise _fail(where, "a table", d)
+    _unknown(where + ".", d, ["name", "rpm", "load", "cycles", "plant"])
+    for req in ("rpm", "load"):
+        if req not in d:
+            raise SpecError(f"{where}.{req}: missing (required: rpm, load)")
+    rpm = _real(f"{where}.rpm", d["rpm"], 50.0, 10000.0, "rpm")
+    load = _real(f"{where}.load", d["load"], -1000.0, 1000.0, "N m")
+    cycles = _int(f"{where}.cycles", d.get("cycles", 4), 1, 20, "engine cycles")
+    plant = d.get("plant", "elastic")
+    if plant not in PLANTS:
+        raise _fail(f"{where}.plant", f"one of {', '.join(PLANTS)}", plant)
+    name = d.get("name", f"{rpm:g} rpm, {load:g} N m")
+    if not isinstance(name, str) or not name:
+        raise _fail(f"{where}.name", "a non-empty string", name)
+    return PointSpec(name, rpm, load, cycles, plant)
+
+
+def parse_spec(doc: dict[str, Any], *, base_dir: str | os.PathLike[str] = ".") -> SweepSpec:
+    """Validate a spec (the parsed TOML) into a :class:`SweepSpec`; :class:`SpecError`
+    (one line naming the key and the allowed values) on the first problem."""
+    from crank_slider import EngineParameters
+    from observer.pipeline import METHODS
+
+    _unknown("", doc, ["engine", "methods", "nominal_factors", "seeds", "points",
+                       "conditions"])
+    engine = doc.get("engine")
+    if engine is None:
+        params, engine_name = EngineParameters.default(), "default"
+    else:
+        if not isinstance(engine, str):
+            raise _fail("engine", "a path to an engine file (TOML)", engine)
+        path = Path(base_dir) / engine
+        if not path.is_file():
+            raise SpecError(f"engine: no such file: {path}")
+        params, engine_name = EngineParameters.from_toml(path), engine
+    methods = _list("methods", doc.get("methods", list(METHODS)))
+    for m in methods:
+        if m not in METHODS:
+            raise _fail("methods", f"each one of {', '.join(METHODS)}", m)
+    if len(set(methods)) != len(methods):
+        raise _fail("methods", "no method twice", methods)
+    nfs = tuple(_real("nominal_factors", v, 0.5, 1.5, "(nominal / engine)")
+                for v in _list("nominal_factors", doc.get("nominal_factors", [0.8])))
+    seeds = tuple(_int("seeds", v, 0, 2**63 - 1)
+                  for v in _list("seeds", doc.get("seeds", [0])))
+    for key, vals in (("nominal_factors", nfs), ("seeds", seeds)):
+        if len(set(vals)) != len(vals):
+            raise _fail(key, "no value twice", list(vals))
+    points = tuple(_point(k, d) for k, d in enumerate(_list("points", doc.get("points"))))
+    conds = tuple(_condition(k, d)
+                  for k, d in enumerate(_list("conditions", doc.get("conditions"))))
+    for key, items in (("points", points), ("conditions", conds)):
+        names = [x.name for x in items]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise _fail(f"{key}.name", "distinct names", sorted(dup)[0])
+    return SweepSpec(engine_name, json.dumps(params.to_dict(), sort_keys=True), points,
+                     conds, tuple(methods), nfs, seeds)
+
+
+def load_spec(path: str | os.PathLike[str]) -> SweepSpec:
+    """Read and validate SPEC.toml (:func:`parse_spec`)."""
+    p = Path(path)
+    if not p.is_file():
+        raise SpecError(f"SPEC: no such file: {p}")
+    try:
+        doc = tomllib.loads(p.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"SPEC: {p} is not valid TOML: {exc}") from exc
+    return parse_spec(doc, base_dir=p.parent)
+
+
+def expand(spec: SweepSpec) -> list[SweepTask]:
+    """One :class:`SweepTask` per operating point (one plant run each)."""
+    return [SweepTask(spec.engine_name, spec.engine, pt, spec.conditions, spec.methods,
+                      spec.nominal_factors, spec.seeds) for pt in spec.points]
+
+
+def task_key(task: SweepTask) -> str:
+    """20 hex digits of SHA-256 over the task's description and the package version."""
+    import crank_slider
+
+    text = json.dumps({"version": crank_slider.__version__, "task": task.to_dict()},
+                      sort_keys=True, default=list)
+    return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+# ------------------------------------------------------------ worker side
+def run_task(task: SweepTask) -> list[dict[str, Any]]:
+    """Compute a task on this process (the worker): the plant run, then every
+    condition, seed, nominal factor and method. Returns the table rows
+    (:data:`COLUMNS`); a method that fails is a row with ``error`` set."""
+    from threadpoolctl import threadpool_limits
+
+    key = task_key(task)
+    log = os.environ.get(LOG_ENV)
+    if log:
+        with open(log, "a", encoding="utf-8") as fh:
+            fh.write(f"{key} {os.getpid()}\n")
+    with threadpool_limits(limits=1):
+        return _compute(task, key)
+
+
+def _compute(task: SweepTask, key: str) -> list[dict[str, Any]]:
+    import numpy as np
+
+    from crank_slider import CrankSlider, EngineParameters
+    from crank_slider.acquisition import acquire, simulate_bench
+
+    from .metrics import compare
+    from .pipeline import EstimationError, estimate
+
+    params = EngineParameters.from_dict(json.loads(task.engine), source=task.engine_name)
+    pt = task.point
+    plant = CrankSlider(params, elastic=(pt.plant == "elastic"))
+    # the dense run must reach past the coarsest condition's last row
+    widest = max(task.conditions, key=lambda c: dict(c.settings)["row_deg"])
+    _, _, sim = simulate_bench(params, rpm=pt.rpm, load=pt.load, cycles=pt.cycles,
+                               settings=widest.acquisition(task.seeds[0]), plant=plant)
+    rows = []
+    base = {"point": pt.name, "rpm": pt.rpm, "load": pt.load, "cycles": pt.cycles,
+            "plant": pt.plant, "task": key}
+    for cond in task.conditions:
+        for seed in task.seeds:
+            rec, truth = acquire(sim, cond.acquisition(seed), gas="default", load=pt.load,
+                                 cycles=pt.cycles, plant=plant,
+                                 source=f"{pt.name}, {cond.name}, seed {seed}")
+            for nf in task.nominal_factors:
+                results: dict[str, dict[str, Any]] = {}
+                for m in ["raw"] + [x for x in task.methods if x != "raw"]:
+                    t0 = time.perf_counter()
+                    try:
+                        res = estimate(rec, params, method=m, nominal_factor=nf,
+                                       on_divergence="warn")
+                        c = compare(res, truth, params)
+                    except (EstimationError, ValueError) as exc:  # a failed method is a row
+                        results[m] = {"error": " ".join(str(exc).split()),
+                                      "wall_s": time.perf_counter() - t0}
+                        continue
+                    results[m] = {"eps_fe": float(c["eps_fe"]), "fmep": float(res.fmep_mean),
+                                  "fmep_T_fa": float(np.mean(c["fmep_T_fa"])),
+                                  "wall_s": time.perf_counter() - t0,
+                                  "diverged": bool(res.diagnostics["diverged"])}
+                eps_fc = results["raw"].get("eps_fe", math.nan)
+                for m in task.methods:
+                    r = {"eps_fe": math.nan, "fmep": math.nan, "fmep_T_fa": math.nan,
+                         "diverged": False, "error": "", **results[m]}
+                    rows.append({**base, "condition": cond.name, "seed": seed,
+                                 "nominal_factor": nf, "method": m, "eps_fc": eps_fc, **r})
+    return [{c: row[c] for c in COLUMNS} for row in rows]
+
+
+def noop_task(x: Any) -> Any:
+    """A task that does nothing (the engine's round trip, for the benchmark)."""
+    return x
+
+
+# ------------------------------------------------------------ client side
+def make_client(n_workers: int = 2, scheduler: str | None = None):
+    """A dask ``Client``: on the user's ``scheduler`` address, or on a new
+    ``LocalCluster`` (``n_workers`` processes, one thread each, one BLAS thread,
+    no dashboard, bound to 127.0.0.1). Close it (it is a context manager)."""
+    import dask
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        return Client(scheduler)
+    blas1 = {v: "1" for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": blas1}), \
+            warnings.catch_warnings():
+        # the scheduler's HTTP server (metrics only; no dashboard) takes a free port if
+        # 8787 is in use, and says so: not the user's concern
+        warnings.filterwarnings("ignore", message="Port .* is already in use")
+        cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None, host="127.0.0.1")
+    client = Client(cluster)
+    client._sweep_cluster = cluster  # closed with the client (see _close)
+    return client
+
+
+def _close(client) -> None:
+    cluster = getattr(client, "_sweep_cluster", None)
+    client.close()
+    if cluster is not None:
+        cluster.close()
+
+
+def _store(folder: Path, key: str, task: SweepTask, rows: list[dict[str, Any]]) -> Path:
+    from crank_slider._io import atomic_write_text
+
+    doc = {"key": key, "task": task.to_dict(), "rows": rows}
+    return atomic_write_text(folder / f"{key}.json",
+                             json.dumps(doc, default=list, allow_nan=True))
+
+
+def stored_keys(out: str | os.PathLike[str]) -> set[str]:
+    """Keys of the tasks stored in a sweep folder (``DIR/tasks/<key>.json``)."""
+    d = Path(out) / TASKS_DIR
+    return {p.stem for p in d.glob("*.json") if not p.name.startswith(".")} if d.is_dir() \
+        else set()
+
+
+def collect(out: str | os.PathLike[str], tasks: list[SweepTask]):
+    """The table (pandas DataFrame, :data:`COLUMNS`) of ``tasks`` from their stored files."""
+    import pandas as pd
+
+    rows = []
+    for t in tasks:
+        doc = json.loads((Path(out) / TASKS_DIR / f"{task_key(t)}.json").read_text("utf-8"))
+        rows.extend(doc["rows"])
+    return pd.DataFrame(rows, columns=list(COLUMNS))
+
+
+def run_sweep(spec: SweepSpec, out: str | os.PathLike[str], *, n_workers: int = 2,
+              scheduler: str | None = None, client=None, progress: bool = True,
+              on_task: Callable[[str, int, int], None] | None = None):
+    """Compute the tasks of ``spec`` not yet stored in ``out``, store each as it
+    finishes, then write ``sweep.parquet`` and ``sweep.csv``; returns the table.
+
+    ``client`` (a dask Client) is used if given, else :func:`make_client` with
+    ``n_workers`` / ``scheduler``. ``on_task(key, done, total)`` is called after
+    each task is stored (the command line checks for SIGINT/SIGTERM there).
+    """
+    from crank_slider._io import atomic_path
+
+    out = Path(out)
+    folder = out / TASKS_DIR
+    folder.mkdir(parents=True, exist_ok=True)
+    tasks = expand(spec)
+    keys = [task_key(t) for t in tasks]
+    have = stored_keys(out)
+    todo = [(k, t) for k, t in zip(keys, tasks, strict=True) if k not in have]
+    done = len(tasks) - len(todo)
+    if todo:
+        from dask.distributed import as_completed
+
+        own = client is None
+        client = make_client(n_workers, scheduler) if own else client
+        bar = None
+        try:
+            if progress:
+                from tqdm.auto import tqdm
+
+                bar = tqdm(total=len(tasks), initial=done, desc="sweep", unit="task")
+            futures = {client.submit(run_task, t, key=f"sweep-{k}", pure=False): (k, t)
+                       for k, t in todo}
+            for fut in as_completed(futures):
+                k, t = futures[fut]
+                _store(folder, k, t, fut.result())
+                done += 1
+                if bar is not None:
+                    bar.update(1)
+                if on_task is not None:
+                    on_task(k, done, len(tasks))
+        finally:
+            if bar is not None:
+                bar.close()
+            if own:
+                _close(client)
+    df = collect(out, tasks)
+    with atomic_path(out / "sweep.parquet") as tmp:
+        df.to_parquet(tmp, engine="pyarrow", index=False)
+    with atomic_path(out / "sweep.csv") as tmp:
+        df.to_csv(tmp, index=False)
+    return df
