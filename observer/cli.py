@@ -36,6 +36,7 @@ SUBCOMMANDS = [
     "observer.commands.bench_data",
     "observer.commands.estimate",
     "observer.commands.bench_table",
+    "observer.commands.sweep",
 ]
 
 _EPILOG = """exit status:
