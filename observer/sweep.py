@@ -345,7 +345,8 @@ def _compute(task: SweepTask, key: str) -> list[dict[str, Any]]:
     import numpy as np
 
     from crank_slider import CrankSlider, EngineParameters
-    from crank_slider.acquisition import acquire, simulate_bench
+    from crank_slider.acquisition import AcquisitionError, acquire, simulate_bench
+    from crank_slider.simulate import SimulationError
 
     from .metrics import compare
     from .pipeline import EstimationError, estimate
@@ -355,11 +356,22 @@ def _compute(task: SweepTask, key: str) -> list[dict[str, Any]]:
     plant = CrankSlider(params, elastic=(pt.plant == "elastic"))
     # the dense run must reach past the coarsest condition's last row
     widest = max(task.conditions, key=lambda c: dict(c.settings)["row_deg"])
-    _, _, sim = simulate_bench(params, rpm=pt.rpm, load=pt.load, cycles=pt.cycles,
-                               settings=widest.acquisition(task.seeds[0]), plant=plant)
-    rows = []
     base = {"point": pt.name, "rpm": pt.rpm, "load": pt.load, "cycles": pt.cycles,
             "plant": pt.plant, "task": key}
+    try:
+        _, _, sim = simulate_bench(params, rpm=pt.rpm, load=pt.load, cycles=pt.cycles,
+                                   settings=widest.acquisition(task.seeds[0]), plant=plant)
+    except (AcquisitionError, SimulationError) as exc:
+        # the plant run failed (stall, solver failure): every row of the task says so, and
+        # the task is stored like any other (a resume does not retry it)
+        err = "plant run failed: " + " ".join(str(exc).split())
+        return [{k: r[k] for k in COLUMNS} for r in (
+                {**base, "condition": c.name, "seed": seed, "nominal_factor": nf, "method": m,
+                 "eps_fe": math.nan, "eps_fc": math.nan, "fmep": math.nan,
+                 "fmep_T_fa": math.nan, "wall_s": math.nan, "diverged": False, "error": err}
+                for c in task.conditions for seed in task.seeds
+                for nf in task.nominal_factors for m in task.methods)]
+    rows = []
     for cond in task.conditions:
         for seed in task.seeds:
             rec, truth = acquire(sim, cond.acquisition(seed), gas="default", load=pt.load,

@@ -184,3 +184,35 @@ def test_interrupted_sweep_resumes_without_recomputing(tmp_path):
     assert (ideal["eps_fe"] < 0.05).all(), ideal["eps_fe"].tolist()
     rel = (ideal["fmep"] - ideal["fmep_T_fa"]).abs() / ideal["fmep_T_fa"].abs()
     assert (rel < 0.01).all(), rel.tolist()
+
+
+def test_a_failed_plant_run_is_rows_with_the_error(monkeypatch):
+    # the plant run's own failure (a stall) stands in by its exception: a real stall takes
+    # minutes of integration as the engine reverses
+    import crank_slider.acquisition as acq
+
+    def stall(*args, **kwargs):
+        raise acq.AcquisitionError("the engine slowed below 50 rpm (to 12 rpm)")
+
+    monkeypatch.setattr(acq, "simulate_bench", stall)
+    spec = sweep.parse_spec(_spec(methods=["raw", "modal"], seeds=[0, 1]))
+    rows = sweep.run_task(sweep.expand(spec)[0])
+    assert [(r["seed"], r["method"]) for r in rows] == [(0, "raw"), (0, "modal"),
+                                                        (1, "raw"), (1, "modal")]
+    assert all(r["error"] == "plant run failed: the engine slowed below 50 rpm (to 12 rpm)"
+               for r in rows), rows
+    assert all(r["eps_fe"] != r["eps_fe"] for r in rows)  # NaN, not a number
+    assert list(rows[0]) == list(sweep.COLUMNS)
+
+
+def test_cli_refuses_another_commands_folder(tmp_path, capsys):
+    spec = tmp_path / "spec.toml"
+    spec.write_text('methods = ["raw"]\n[[points]]\nrpm = 1432.0\nload = 31.0\n'
+                    '[[conditions]]\nrow_deg = 1.0\n')
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "settings.toml").write_text('[crank_slider]\ncommand = "simulate"\n')
+    assert main(["sweep", str(spec), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "holds a 'simulate' run, not a sweep; use --force" in err
+    assert sorted(p.name for p in out.iterdir()) == ["settings.toml"]
