@@ -226,9 +226,17 @@ def test_phasing_shifts_the_peak(run, rigid, true_peak_deg, phase):
     bench, _ = get(run, rigid, row_deg=0.05, clock_hz=None, pressure_phase_deg=phase,
                    with_truth=False)
     # positive phase = late trace: the recorded peak sits `phase` deg after the
-    # true one. Parabola vertex on 0.05 deg rows against the 1e-4 deg search:
-    # 0.002 deg covers the vertex error of a smooth peak and the search step
-    assert _peak_deg(bench.y1, bench.p_cyl) == pytest.approx(true_peak_deg + phase, abs=0.002)
+    # true one. The built-in trace is a table interpolated by PCHIP (issue
+    # 13), whose peak sits on a table node with unequal slopes on its two
+    # sides, so a parabola vertex through 0.05 deg samples is biased by ~0.015
+    # deg. The reference is therefore the same vertex estimate of the true
+    # trace on the same rows (the rigid plant's throw angle is y1), shifted by
+    # whole rows (phase is a multiple of 0.05 deg), so the bias cancels;
+    # 0.002 deg covers what is left, and the peak is the model's to 0.02 deg
+    gas = WiebeDieselPressure.for_engine(rigid.params, firing=True)
+    ref = _peak_deg(bench.y1, gas(bench.y1))
+    assert ref == pytest.approx(true_peak_deg, abs=0.02)
+    assert _peak_deg(bench.y1, bench.p_cyl) == pytest.approx(ref + phase, abs=0.002)
 
 
 def test_truth_keeps_the_true_pressure(run, rigid, params):

@@ -256,7 +256,9 @@ def test_divergence_is_an_error_not_a_number(run2):
     y1[half:] += 0.3 * (y1[half:] - y1[half])
     bad = BenchRecord(t=rec.t, y1=y1, y2=rec.y2, y3=rec.y3, p_cyl=rec.p_cyl,
                       t_load=rec.t_load, source="jump")
-    with pytest.raises(EstimationError, match="diverged"):
+    # the data health check finds the jump where it begins (observer.health),
+    # before any estimation
+    with pytest.raises(EstimationError, match=r"health check: error: jump on y1"):
         estimate(bad, P0)
     with pytest.warns(UserWarning, match="diverged"):
         res = estimate(bad, P0, on_divergence="warn")
