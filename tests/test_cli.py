@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 import subprocess
@@ -177,3 +178,31 @@ def test_reproduce(tmp_path):
                  "fig14_case1_friction.png", "fig02_gas_force.png"):
         assert (out / name).exists(), name
     assert "T_fe" in (out / "table.md").read_text()
+
+
+def test_reversal_is_a_failed_run_and_cycles_are_crank_angle(tmp_path):
+    # issue 13's reproducer: --load 500 used to "complete" with the crank at
+    # -250 rad/s; now the stall/reversal guard of simulate ends it, exit 3,
+    # one line with the state. And --cycles 1 covers 720 deg of crank angle
+    # (an angle event), not 703 deg of a slowing engine.
+    import contextlib
+    import io
+
+    from observer import cli
+
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        code = cli.main(["simulate", "--rigid", "--load", "500", "--cycles", "1", "--quiet",
+                         "--out", str(tmp_path / "stall")])
+    assert code == 3
+    assert len(err.getvalue().strip().splitlines()) == 1
+    assert "stalled" in err.getvalue() or "revers" in err.getvalue()
+    with contextlib.redirect_stderr(io.StringIO()), contextlib.redirect_stdout(io.StringIO()):
+        code = cli.main(["simulate", "--rigid", "--rpm", "1432", "--load", "31", "--cycles",
+                         "1", "--quiet", "--out", str(tmp_path / "one")])
+    assert code == 0
+    import pandas as pd
+
+    theta = pd.read_csv(tmp_path / "one" / "simulation.csv")["theta [rad]"].to_numpy()
+    # the event locator's tolerance: 1e-6 rad
+    assert abs(theta[-1] - 4 * math.pi) < 1e-6
