@@ -585,7 +585,9 @@ def simulate_bench(params: EngineParameters, *, rpm: float, load, cycles: int,
                        gas=gas, load=load, t_eval=t_eval, outputs="sensors",
                        progress=progress, state0=state)
         if not res.success:
-            raise AcquisitionError(f"simulation failed: {res.message}")
+            hint = (f" before {cycles} cycle(s): lower the load ({load!r} N m) or raise rpm"
+                    if getattr(res, "status", None) == -2 else "")
+            raise AcquisitionError(f"simulation failed: {res.message}{hint}")
         pieces.append(res)
         theta_a = float(res.y1[-1])
         t_a = float(res.t[-1])

@@ -539,7 +539,12 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
                              f"{speed:.6g} rad/s")
                     if guard_events and seg.t_events[-1].size:
                         status = STATUS_STALLED
-                        what = "reversed" if sign * speed <= 0 else "stalled"
+                        # the guard's event sits on the threshold to the event
+                        # locator's tolerance: with a threshold of 0 (the speed
+                        # through zero) it is a reversal even where the located
+                        # speed is +1e-15 rad/s
+                        what = ("reversed" if sign * speed <= 0 or min_speed_fraction == 0
+                                else "stalled")
                         message = (f"crank {what} at {state}: below {min_speed_fraction:g} of "
                                    f"the initial speed {theta_dot0:g} rad/s "
                                    "(min_speed_fraction)")

@@ -70,6 +70,7 @@ class EstimationWarning(UserWarning):
 
 
 # ------------------------------------------------------------ engine context
+@lru_cache(maxsize=8)
 def _without_friction(params: EngineParameters) -> EngineParameters:
     """The engine with the default friction constants: what the estimation
     side builds its models from, so that no result can depend on the engine

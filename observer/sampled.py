@@ -256,6 +256,34 @@ def _as_channels(name: str, value, n: int, *, positive: bool = True) -> np.ndarr
 MEAS_NOISE_FLOOR = 1e-9
 
 
+@kernel()
+def _filter_dare_kernel(phi, qd, r2, tol, max_iter, out):
+    """The doubling iteration of :func:`_filter_dare` into out (3, 3); returns
+    the iterations taken, or -1 if it did not converge."""
+    a = np.ascontiguousarray(phi.T)
+    g = np.zeros((3, 3))
+    g[0, 0] = 1.0 / r2
+    h = qd.copy()
+    eye = np.eye(3)
+    for it in range(max_iter):
+        w = np.linalg.solve(eye + g @ h, eye)
+        at = np.ascontiguousarray(a.T)
+        aw = a @ w
+        a_new = aw @ a
+        g_new = g + aw @ g @ at
+        h_new = h + at @ h @ w @ a
+        done = np.max(np.abs(h_new - h)) <= tol * np.max(np.abs(h_new))
+        a = a_new
+        g = 0.5 * (g_new + np.ascontiguousarray(g_new.T))
+        h = 0.5 * (h_new + np.ascontiguousarray(h_new.T))
+        if done:
+            for i in range(3):
+                for j in range(3):
+                    out[i, j] = h[i, j]
+            return it + 1
+    return -1
+
+
 def _filter_dare(phi: np.ndarray, qd: np.ndarray, r2: float, *, tol: float = 1e-13,
                  max_iter: int = 60) -> np.ndarray:
     """A priori steady-state covariance P of the filter Riccati equation
@@ -263,24 +291,17 @@ def _filter_dare(phi: np.ndarray, qd: np.ndarray, r2: float, *, tol: float = 1e-
         P = Phi P Phi^T - Phi P H^T (H P H^T + r2)^-1 H P Phi^T + Qd,  H = (1, 0, 0),
 
     by the structure-preserving doubling algorithm (quadratic convergence,
-    ~10 iterations here); for 3 x 3 channels 20-50 times cheaper than
-    scipy's generalised-eigenvalue solve_discrete_are, which it is tested
-    against."""
-    a = phi.T.copy()
-    g = np.zeros((3, 3))
-    g[0, 0] = 1.0 / r2
-    h = qd.copy()
-    eye = np.eye(3)
-    for _ in range(max_iter):
-        w = np.linalg.solve(eye + g @ h, eye)
-        a_new = a @ w @ a
-        g_new = g + a @ w @ g @ a.T
-        h_new = h + a.T @ h @ w @ a
-        done = np.max(np.abs(h_new - h)) <= tol * np.max(np.abs(h_new))
-        a, g, h = a_new, 0.5 * (g_new + g_new.T), 0.5 * (h_new + h_new.T)
-        if done:
-            return h
-    raise RuntimeError("the Kalman gain design did not converge (doubling algorithm)")
+    ~10 iterations here), compiled with the other kernels: scipy's
+    generalised-eigenvalue solve_discrete_are, which it is tested against,
+    left residuals up to 8e-4 on these channels, and the numpy version of
+    this loop was the largest cost of an estimate (36 designs, 0.1 s)."""
+    k = _kernels.compiled()
+    f = k["_filter_dare_kernel"] if k is not None else _filter_dare_kernel
+    out = np.empty((3, 3))
+    if f(np.ascontiguousarray(phi, dtype=float), np.ascontiguousarray(qd, dtype=float),
+         float(r2), float(tol), int(max_iter), out) < 0:
+        raise RuntimeError("the Kalman gain design did not converge (doubling algorithm)")
+    return out
 
 
 def design_kalman(model: NominalModel, intervals, *, accel_noise, meas_noise) -> SampledGains:

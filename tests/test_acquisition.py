@@ -390,7 +390,9 @@ def test_simulate_bench_extends_a_slowing_run(params, rigid):
 
 
 def test_simulate_bench_stall(params, rigid):
-    with pytest.raises(AcquisitionError, match=r"the engine slowed below 50 rpm .* before 1 "
+    # simulate's stall guard (a tenth of the initial speed) or this function's
+    # own 50 rpm floor, whichever comes first; either names the cure
+    with pytest.raises(AcquisitionError, match=r"(stalled|slowed below 50 rpm).* before 1 "
                        r"cycle\(s\): lower the load \(100\.0 N m\)"):
         simulate_bench(params, rpm=700, load=100.0, cycles=1,
                        settings=AcquisitionSettings.ideal(1.0), plant=rigid)
