@@ -334,7 +334,8 @@ def acquire(sim: SimulationResult, settings: AcquisitionSettings, *, gas,
         A run with the sensor signals ``y1``, ``y2``, ``y3``, ``throw_angle``
         (``outputs="sensors"`` is enough) and the states ``q``, ``v``, on a
         grid at most 0.2 crank deg apart (0.05 deg gives the accuracy in the
-        module docstring). It must start before y1 = 0 and run past the last
+        module docstring). It must start at or before y1 = 0 (before the first
+        line's actual position if it carries a graduation error) and run past the last
         row (``cycles`` x 720 deg plus one row and the graduation error).
     settings : AcquisitionSettings
     gas, load : as given to ``simulate`` for this run
@@ -391,9 +392,6 @@ def acquire(sim: SimulationResult, settings: AcquisitionSettings, *, gas,
                                f"{MAX_DENSE_DEG} deg (0.05 recommended) for accurate edge times")
     s = settings
     row_rad = s.row_deg * DEG
-    if y1_d[0] > 0.0 - s.graduation_error_rad * 6:
-        raise AcquisitionError(f"sim starts at y1 = {y1_d[0] / DEG:.4g} deg; it must start "
-                               "before 0 (gas-exchange TDC), where the record starts")
     if cycles is None:
         cycles = int((y1_d[-1] - row_rad - 6 * s.graduation_error_rad) // CYCLE_RAD)
     if isinstance(cycles, bool) or not isinstance(cycles, numbers.Integral) or cycles < 1:
@@ -407,6 +405,13 @@ def acquire(sim: SimulationResult, settings: AcquisitionSettings, *, gas,
 
     rng = np.random.default_rng(s.seed)
     grad1, grad2 = _draw_graduation(rng, s)  # always drawn first: same seed, same discs
+    first = grad1[0] if s.rows == "edges" else 0.0  # where the first row's line is
+    # a run that starts on the first line (a paper case from theta = 0) is fine:
+    # 1e-12 rad covers the round-off of an undeflected start
+    if y1_d[0] > first + 1e-12:
+        raise AcquisitionError(f"sim starts at y1 = {y1_d[0] / DEG:.4g} deg, after the first "
+                               f"row's line at {first / DEG:.4g} deg; it must start at or "
+                               "before 0 (gas-exchange TDC), where the record starts")
     spl = {k: CubicSpline(t_d, np.asarray(sim.signals[k], dtype=float))
            for k in ("y1", "y2", "y3", "throw_angle")}
     k = np.arange(n_rows)

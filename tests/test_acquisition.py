@@ -350,7 +350,7 @@ def test_acquire_refuses_bad_runs(run, rigid, params):
         acquire(coarse, AcquisitionSettings.ideal(), gas="default", load=LOAD, plant=rigid)
     late = replace(sim, t=sim.t[200:], q=sim.q[200:], v=sim.v[200:],
                    signals={k: v[200:] for k, v in sim.signals.items()})
-    with pytest.raises(AcquisitionError, match="it must start before 0"):
+    with pytest.raises(AcquisitionError, match="it must start at or before 0"):
         acquire(late, AcquisitionSettings.ideal(), gas="default", load=LOAD, plant=rigid)
     with pytest.raises(AcquisitionError, match=r"rpm = 20 is outside the plausible 50 \.\. "
                        r"10000 rpm"):
@@ -386,6 +386,26 @@ def test_simulate_bench_stall(params, rigid):
                        r"cycle\(s\): lower the load \(100\.0 N m\)"):
         simulate_bench(params, rpm=700, load=100.0, cycles=1,
                        settings=AcquisitionSettings.ideal(1.0), plant=rigid)
+
+
+def test_run_starting_at_tdc(rigid):
+    """A paper-style run from theta = 0 exactly: the first row is its first sample."""
+    from crank_slider import simulate
+
+    om = 150.0
+    t_end = 760 * DEG / om  # the load slows it: 722 deg are reached before the end
+    sim = simulate(rigid, (0.0, t_end), theta0=0.0, theta_dot0=om, load=LOAD,
+                   t_eval=np.arange(0.0, t_end, 0.05 * DEG / om), outputs="sensors")
+    bench, truth = acquire(sim, AcquisitionSettings.realistic(1.0), gas="default", load=LOAD,
+                           plant=rigid)
+    assert bench.t[0] == 0.0 and bench.y1[0] == 0.0 and len(bench) == 722  # 1 cycle + 1 row
+    assert truth.theta[0] == pytest.approx(0.0, abs=1e-12)
+    # a disc whose line 0 sits before 0 was crossed before the run began
+    seed = next(k for k in range(20) if graduation_errors(
+        AcquisitionSettings.realistic(1.0, graduation_error_rad=1e-5, seed=k))[0][0] < 0)
+    with pytest.raises(AcquisitionError, match="after the first row's line"):
+        acquire(sim, AcquisitionSettings.realistic(1.0, graduation_error_rad=1e-5, seed=seed),
+                gas="default", load=LOAD, plant=rigid, with_truth=False)
 
 
 def test_acquire_default_cycles(run, rigid):
