@@ -331,8 +331,9 @@ def acquire(sim: SimulationResult, settings: AcquisitionSettings, *, gas,
     Parameters
     ----------
     sim : SimulationResult
-        A run with the sensor signals ``y1``, ``y2``, ``y3``, ``throw_angle``
-        (``outputs="sensors"`` is enough) and the states ``q``, ``v``, on a
+        A run with the states ``q``, ``v`` and, best, the sensor signals
+        ``y1``, ``y2``, ``y3``, ``throw_angle`` (``outputs="sensors"``; what
+        is missing is computed from ``q``), on a
         grid at most 0.2 crank deg apart (0.05 deg gives the accuracy in the
         module docstring). It must start at or before y1 = 0 (before the first
         line's actual position if it carries a graduation error) and run past the last
@@ -375,12 +376,9 @@ def acquire(sim: SimulationResult, settings: AcquisitionSettings, *, gas,
                                "(the truth must come from the simulated plant)")
     if friction is None:
         friction = bool(sim.meta.get("friction", True))
-    for k in ("y1", "y2", "y3", "throw_angle"):
-        if k not in sim.signals:
-            raise AcquisitionError(f"sim has no signal {k!r}: simulate with outputs='sensors' "
-                                   "or 'all'")
+    dense = _sensor_streams(plant, sim)
     t_d = np.asarray(sim.t, dtype=float)
-    y1_d = np.asarray(sim.y1, dtype=float)
+    y1_d = dense["y1"]
     if t_d.size < 4:
         raise AcquisitionError(f"sim has {t_d.size} samples; a dense run is needed")
     if np.any(np.diff(y1_d) <= 0):
@@ -412,8 +410,7 @@ def acquire(sim: SimulationResult, settings: AcquisitionSettings, *, gas,
         raise AcquisitionError(f"sim starts at y1 = {y1_d[0] / DEG:.4g} deg, after the first "
                                f"row's line at {first / DEG:.4g} deg; it must start at or "
                                "before 0 (gas-exchange TDC), where the record starts")
-    spl = {k: CubicSpline(t_d, np.asarray(sim.signals[k], dtype=float))
-           for k in ("y1", "y2", "y3", "throw_angle")}
+    spl = {k: CubicSpline(t_d, v) for k, v in dense.items()}
     k = np.arange(n_rows)
     if s.rows == "edges":
         e_rad = 2.0 * math.pi / s.edges_per_rev
@@ -448,8 +445,7 @@ def acquire(sim: SimulationResult, settings: AcquisitionSettings, *, gas,
 
     y1 = y1_nom + n1
     if s.rows == "edges":
-        y2 = _flywheel_counter(spl["y2"], t_d, np.asarray(sim.y2, dtype=float), grad2, s,
-                               t_rec) + n2
+        y2 = _flywheel_counter(spl["y2"], t_d, dense["y2"], grad2, s, t_rec) + n2
     else:
         y2 = spl["y2"](t_rec) + n2
     y3 = spl["y3"](t_edge) + n3
@@ -473,6 +469,23 @@ def acquire(sim: SimulationResult, settings: AcquisitionSettings, *, gas,
                "y3": truth["y3"], "y1_dot": truth["y1_dot"]},
         source=f"{source} (truth)")
     return bench, truth
+
+
+def _sensor_streams(plant, sim) -> dict[str, np.ndarray]:
+    """y1, y2, y3 and the throw angle at the dense samples (rad): the run's own
+    signals, or from its states where it lacks them (``outputs="all"`` has no
+    ``throw_angle``)."""
+    names = ("y1", "y2", "y3", "throw_angle")
+    if sim.q is None or len(sim.t) != len(sim.q):
+        raise AcquisitionError("sim must hold its joint states q and v at every sample")
+    out = {k: np.asarray(sim.signals[k], dtype=float) for k in names if k in sim.signals}
+    if len(out) < len(names):
+        q = np.asarray(sim.q, dtype=float)
+        ys = np.array([plant.sensors(qi) for qi in q]).reshape(-1, 3)
+        for i, k in enumerate(names[:3]):
+            out.setdefault(k, ys[:, i])
+        out.setdefault("throw_angle", np.array([plant.throw_angle(qi) for qi in q]))
+    return {k: out[k] for k in names}
 
 
 def _quantise(t: np.ndarray, clock_hz: float | None) -> np.ndarray:

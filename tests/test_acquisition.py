@@ -408,6 +408,20 @@ def test_run_starting_at_tdc(rigid):
                 gas="default", load=LOAD, plant=rigid, with_truth=False)
 
 
+def test_sensor_streams_from_states(run, rigid):
+    """A run without sensor signals (outputs="all" has no throw_angle) gives the
+    same record: the streams are recomputed from q (rigid: all equal theta)."""
+    from dataclasses import replace
+
+    sim = run[2]
+    bare = replace(sim, signals={})
+    s = AcquisitionSettings.realistic(0.5)
+    a, _ = acquire(sim, s, gas="default", load=LOAD, plant=rigid, with_truth=False)
+    b, _ = acquire(bare, s, gas="default", load=LOAD, plant=rigid, with_truth=False)
+    for k in ("t", "y1", "y2", "y3", "p_cyl", "t_load"):
+        assert np.array_equal(getattr(a, k), getattr(b, k)), k
+
+
 def test_acquire_default_cycles(run, rigid):
     bench, _ = acquire(run[2], AcquisitionSettings.ideal(1.0), gas="default", load=LOAD,
                        plant=rigid, with_truth=False)
