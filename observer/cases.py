@@ -29,6 +29,7 @@ import numpy as np
 
 from crank_slider import CrankSlider, EngineParameters, simulate
 from crank_slider._io import atomic_path
+from crank_slider.events import crank_angle_event
 from crank_slider.gas import WiebeDieselPressure
 from crank_slider.simulate import evaluate_signals
 
@@ -37,7 +38,15 @@ from .p_omega import gas_torque, p_omega_friction
 from .smo import SlidingModeObserver, design_gains
 
 __all__ = ["CASES", "CaseResult", "PlantRecord", "run_case", "simulate_case_plant",
-           "accuracy_table", "FRICTION_ESTIMATES"]
+           "accuracy_table", "FRICTION_ESTIMATES", "PlantRunFailed", "ObserverDiverged"]
+
+
+class PlantRunFailed(RuntimeError):
+    """The detailed plant's run of a case failed (stall, reversal, solver failure)."""
+
+
+class ObserverDiverged(ValueError):
+    """The observer's state left the finite numbers (a ValueError, as before)."""
 
 # Initial crank speed (rad/s), constant load (N m) and the observer's initial
 # estimate of theta_dot (rad/s), eq. 29. The loads were found with the rigid
@@ -122,11 +131,18 @@ class PlantRecord:
     # evaluates the same ones
     _signals: dict = field(default_factory=dict, repr=False, compare=False)
 
+    def grid(self, stride: int) -> np.ndarray:
+        """Indices of every ``stride``-th sensor sample, the run's last sample included."""
+        idx = np.arange(0, self.t.size, stride)
+        if idx[-1] != self.t.size - 1:  # the run's end (720 deg x cycles) is always kept
+            idx = np.append(idx, self.t.size - 1)
+        return idx
+
     def signals_every(self, stride: int, gas, load: float) -> dict[str, np.ndarray]:
-        """The plant's signals (evaluate_signals) at every ``stride``-th sensor sample."""
+        """The plant's signals (evaluate_signals) on :meth:`grid` (``stride``)."""
         key = (stride, gas, load)
         if key not in self._signals:
-            idx = np.arange(0, self.t.size, stride)
+            idx = self.grid(stride)
             self._signals[key] = evaluate_signals(self.sim.plant, self.t[idx], self.sim.q[idx],
                                                   self.sim.v[idx], gas=gas, load=load)
         return self._signals[key]
@@ -147,16 +163,22 @@ def simulate_case_plant(case: int, *, params: EngineParameters | None = None,
     wall = time.perf_counter()
     plant = CrankSlider(params, elastic=True)
     w0, load = spec["theta_dot0"], spec["load"]
-    t_end = cycles * 4 * math.pi / (0.85 * w0)  # the engine slows: margin for >= cycles
+    # ``cycles`` engine cycles of 720 deg of crank angle, ended by an angle
+    # event; the time span is only an upper bound (the engine slows 10-20 %
+    # over four cycles: half the initial speed is a wide margin, and a stall
+    # ends the run as a failure before it)
+    t_end = cycles * 4 * math.pi / (0.5 * w0)
     dt = 1.0 / sample_rate
     t_s = np.arange(0.0, t_end + 0.5 * dt, dt)
+    end = crank_angle_event(plant, 4 * math.pi * cycles, terminal=True)
     # the paper's eq. 29: the detailed plant starts from zero elastic
     # deflection and rate (simulate's default starts the stiff lumped modes
     # quasi-statically)
     sim = simulate(plant, (0.0, t_s[-1]), theta_dot0=w0, load=load, t_eval=t_s, start="zero",
-                   outputs="sensors", progress=progress)
-    if not sim.success:
-        raise RuntimeError(f"plant simulation failed: {sim.message}")
+                   outputs="sensors", progress=progress, events=[end])
+    if not sim.success or sim.status != 1:
+        raise PlantRunFailed(f"plant simulation failed: {sim.message}")
+    t_s = np.asarray(sim.t)  # the sensor grid up to the event, the event state last
     gas = WiebeDieselPressure.for_engine(params)
     p_s = gas(sim.throw_angle) - params.crankcase_pressure
     y_s = np.column_stack([sim.y1, sim.y2, sim.y3])
@@ -223,10 +245,15 @@ def run_case(case: int, *, params: EngineParameters | None = None, cycles: float
     t_obs = time.perf_counter()
     xe, xed = smo.run(t_s, y_s, p_s, load, progress=progress)
     wall_obs = time.perf_counter() - t_obs
+    bad = ~(np.all(np.isfinite(xe), axis=1) & np.all(np.isfinite(xed), axis=1))
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise ObserverDiverged(f"the observer's state is not finite from t = {t_s[k]:.6g} s "
+                               f"(sample {k} of {t_s.size})")
 
     # output grid
     stride = max(1, round(math.radians(output_step_deg) / w0 * sample_rate))
-    idx = np.arange(0, t_s.size, stride)
+    idx = record.grid(stride)
     t = t_s[idx]
     full = record.signals_every(stride, gas, load)
     s = {k: full[k] for k in ("theta", "theta_dot", "theta_ddot", "q1", "q2", "q3",

@@ -175,8 +175,10 @@ def test_comparison_not_degenerate(results, exact_nominal, case):
     # 700 and 4.7 at 1432 rpm with the default 0.5 % structural damping
     # (0.58 and 3.6 at 2 %: see EngineParameters.structural_damping_ratio)
     assert accuracy_table(r)["T_fc"]["vs_T_fa"] >= (0.95 if case == 1 else 1.0)
-    # at least four cycles, speed falling 10-20 %
-    assert r.info["cycles"] >= 4.0
+    # four engine cycles of 720 deg exactly: the run ends on the angle event
+    # (located to ~1e-13 s by solve_ivp's root finder, i.e. ~1e-11 rad; 1e-9
+    # of a cycle leaves room for the output grid's rounding), speed falling 10-20 %
+    assert abs(r.info["cycles"] - 4.0) < 1e-9
     assert 0.08 <= r.info["speed_fall"] <= 0.20
     # the exact-parameter nominal is reported too and is as good
     assert accuracy_table(exact_nominal[case])["T_fe"]["vs_T_fa"] <= 0.15

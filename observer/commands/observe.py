@@ -35,15 +35,13 @@ def add_arguments(p) -> None:
 
 def simulate_record(case, *, params, cycles, progress):
     """The plant's run of a case; a failed simulation is :class:`RunFailed` (exit 3)."""
-    from observer.cases import simulate_case_plant
+    from observer.cases import PlantRunFailed, simulate_case_plant
 
     try:
         return simulate_case_plant(case, params=params, cycles=cycles, progress=progress)
-    except RuntimeError as exc:  # simulate_case_plant's report of sim.success False
+    except PlantRunFailed as exc:
         check_interrupted()  # the simulation stopped because of SIGINT / SIGTERM
-        if str(exc).startswith("plant simulation failed"):
-            raise RunFailed(f"case {case}: {exc}") from None
-        raise
+        raise RunFailed(f"case {case}: {exc}") from None
 
 
 def _refuse_or_warn(report, case, quiet, what):
@@ -69,16 +67,12 @@ def check_record(record, *, quiet: bool = False):
 
 def observe_case(case, record, **options):
     """``run_case`` on a record; an observer that diverges is :class:`RunFailed` (exit 3)."""
-    from observer.cases import run_case
+    from observer.cases import ObserverDiverged, run_case
 
     try:
         return run_case(case, record=record, **options)
-    except ValueError as exc:
-        # SlidingModeObserver's report of a non-finite state, and P-omega's of
-        # non-finite estimates: the observer diverged
-        if "diverged" in str(exc) or "must be finite" in str(exc):
-            raise RunFailed(f"case {case}: the observer diverged: {exc}") from None
-        raise
+    except ObserverDiverged as exc:
+        raise RunFailed(f"case {case}: the observer diverged: {exc}") from None
 
 
 def check_result(record, result, *, quiet: bool = False):
