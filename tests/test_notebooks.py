@@ -26,7 +26,7 @@ from nbclient import NotebookClient
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS_DIR = ROOT / "notebooks"
-EXPECTED = ("01_paper_walkthrough.ipynb", "02_dynamics_api.ipynb")
+EXPECTED = ("01_paper_walkthrough.ipynb", "02_dynamics_api.ipynb", "03_bench_data.ipynb")
 NOTEBOOKS = sorted(NOTEBOOKS_DIR.glob("[0-9][0-9]_*.ipynb"))
 CELL_TIMEOUT = 300  # s, per cell
 KERNEL_NAME = "python3"  # what the notebooks declare
