@@ -33,6 +33,7 @@ from crank_slider.events import crank_angle_event
 from crank_slider.gas import WiebeDieselPressure
 from crank_slider.simulate import evaluate_signals
 
+from .metrics import _rms
 from .nominal import NominalModel
 from .p_omega import gas_torque, p_omega_friction
 from .smo import SlidingModeObserver, design_gains
@@ -96,10 +97,6 @@ class CaseResult:
         """Save ``t`` and the signals to an ``.npz`` file, atomically (unique temp name)."""
         with atomic_path(Path(path)) as tmp:
             np.savez_compressed(tmp, t=self.t, **self.signals)
-
-
-def _rms(x) -> float:
-    return float(np.sqrt(np.mean(np.square(x))))
 
 
 def accuracy_table(res: CaseResult) -> dict[str, dict[str, float]]:
