@@ -9,8 +9,13 @@ configuration before issue 12 (zero start, finite-difference Jacobian, rtol
 1e-6) and intermediate ones. CPU times are given too: the machine is shared,
 and wall time above CPU time means the run was descheduled.
 
-Usage: ``python benchmarks/bench_realtime.py [--repeats 3] [--skip-old]``;
-writes ``benchmarks/realtime.json``.
+``anatomy`` says where one default cycle's time goes: right-hand sides
+(count and cost of one, timed alone at a mid-cycle state), Jacobians and LU
+decompositions (counts), and the output signals (``evaluate_signals`` on
+the run's own samples, timed alone).
+
+Usage: ``python benchmarks/bench_realtime.py [--repeats 3] [--skip-old]
+[--anatomy-only]``; writes ``benchmarks/realtime.json``.
 """
 
 from __future__ import annotations
@@ -51,10 +56,63 @@ def _run(plant, repeats: int, **kw) -> dict:
             "loadavg": list(os.getloadavg())}
 
 
-def main(repeats: int, skip_old: bool, log=print) -> dict:
+def _best_us(fn, number: int, repeat: int = 3) -> tuple[float, float]:
+    """(best wall, CPU of that repeat) per call of fn in us."""
+    best = (math.inf, math.inf)
+    for _ in range(repeat):
+        c, w0 = time.process_time(), time.perf_counter()
+        for _ in range(number):
+            fn()
+        w = (time.perf_counter() - w0) / number * 1e6
+        if w < best[0]:
+            best = (w, (time.process_time() - c) / number * 1e6)
+    return best
+
+
+def anatomy(plant, log=print, **kw) -> dict:
+    """Where one default cycle at 1432 rpm goes (one run, then its parts timed alone)."""
+    import numpy as np
+
+    from crank_slider.dynamics import Forcing, PlantODE
+    from crank_slider.gas import WiebeDieselPressure
+    from crank_slider.simulate import evaluate_signals
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        c, w0 = time.process_time(), time.perf_counter()
+        res = simulate(plant, (0.0, T), theta_dot0=W, **kw)
+        wall, cpu = time.perf_counter() - w0, time.process_time() - c
+    st = res.stats
+    c, w0 = time.process_time(), time.perf_counter()
+    evaluate_signals(plant, res.t, res.q, res.v)
+    sig_wall, sig_cpu = time.perf_counter() - w0, time.process_time() - c
+    ode = PlantODE(plant, Forcing(WiebeDieselPressure.for_engine(plant.params),
+                                  plant.params.crankcase_pressure, 0.0, True))
+    i = res.t.size // 2
+    y = np.concatenate([res.q[i], res.v[i], np.zeros(ode.nw)])
+    rhs_us, rhs_cpu_us = _best_us(lambda: ode(0.0, y), 500)
+    jac_us = _best_us(lambda: ode.jac(0.0, y), 50)[0] if plant.elastic else 0.0
+    out = {"wall_s": wall, "cpu_s": cpu, "real_time_factor": T / wall, "nfev": st["nfev"],
+           "njev": st["njev"], "nlu": st["nlu"], "method": st["method"], "rtol": st["rtol"],
+           "samples": int(res.t.size), "rhs_us": rhs_us, "rhs_cpu_us": rhs_cpu_us,
+           "jac_us": jac_us, "rhs_total_s_est": st["nfev"] * rhs_us * 1e-6,
+           "signals_s": sig_wall, "signals_cpu_s": sig_cpu,
+           "signals_us_per_sample": sig_wall / res.t.size * 1e6,
+           "loadavg": list(os.getloadavg())}
+    log(f"anatomy ({plant.kind}{', ' + str(plant.reduction) if getattr(plant, 'reduction', None) else ''}): "
+        f"wall {wall:.2f} s (cpu {cpu:.2f}), nfev {st['nfev']} x {rhs_us:.0f} us = "
+        f"{out['rhs_total_s_est']:.2f} s, njev {st['njev']} x {jac_us:.0f} us, nlu {st['nlu']}, "
+        f"signals {sig_wall:.2f} s ({out['signals_us_per_sample']:.0f} us x {res.t.size})")
+    return out
+
+
+def main(repeats: int, skip_old: bool, log=print, anatomy_only: bool = False) -> dict:
     plant = CrankSlider(EngineParameters.default())
     simulate(plant, (0.0, 1e-4), theta_dot0=W)  # warm: gas table, caches
     out = {"machine": machine_info(), "T_s": T, "theta_dot0": W}
+    out["anatomy_full"] = anatomy(plant, log)
+    if anatomy_only:
+        return out
     cfgs = [("default", {}), ("default, load 31 N m", {"load": 31.0}),
             ("default, outputs='sensors'", {"outputs": "sensors"})]
     if not skip_old:
@@ -77,6 +135,7 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--skip-old", action="store_true")
+    ap.add_argument("--anatomy-only", action="store_true")
     ap.add_argument("--out", default=str(Path(__file__).with_name("realtime.json")))
     a = ap.parse_args()
-    Path(a.out).write_text(json.dumps(main(a.repeats, a.skip_old), indent=1, default=str))
+    Path(a.out).write_text(json.dumps(main(a.repeats, a.skip_old, anatomy_only=a.anatomy_only), indent=1, default=str))
