@@ -4,7 +4,9 @@
 friction, no load, outputs every degree, default start, default integrator),
 one engine cycle (720 deg) at 1432 rpm (150 rad/s): real-time factor =
 simulated time / wall time, best of three. The same with load 31 N m (the
-cases' level), and, once each in the same process for the ratios, the
+cases' level), the reduced plant (``reduction="modal"``, its default RK4)
+interleaved with the full one (best of three each, and their ratio under
+the same load), and, once each in the same process for the ratios, the
 configuration before issue 12 (zero start, finite-difference Jacobian, rtol
 1e-6) and intermediate ones. CPU times are given too: the machine is shared,
 and wall time above CPU time means the run was descheduled.
@@ -99,7 +101,8 @@ def anatomy(plant, log=print, **kw) -> dict:
            "signals_s": sig_wall, "signals_cpu_s": sig_cpu,
            "signals_us_per_sample": sig_wall / res.t.size * 1e6,
            "loadavg": list(os.getloadavg())}
-    log(f"anatomy ({plant.kind}{', ' + str(plant.reduction) if getattr(plant, 'reduction', None) else ''}): "
+    kind = plant.kind if plant.reduction is None else f"{plant.kind}, {plant.reduction}"
+    log(f"anatomy ({kind}): "
         f"wall {wall:.2f} s (cpu {cpu:.2f}), nfev {st['nfev']} x {rhs_us:.0f} us = "
         f"{out['rhs_total_s_est']:.2f} s, njev {st['njev']} x {jac_us:.0f} us, nlu {st['nlu']}, "
         f"signals {sig_wall:.2f} s ({out['signals_us_per_sample']:.0f} us x {res.t.size})")
@@ -108,11 +111,32 @@ def anatomy(plant, log=print, **kw) -> dict:
 
 def main(repeats: int, skip_old: bool, log=print, anatomy_only: bool = False) -> dict:
     plant = CrankSlider(EngineParameters.default())
+    reduced = CrankSlider(EngineParameters.default(), reduction="modal")
     simulate(plant, (0.0, 1e-4), theta_dot0=W)  # warm: gas table, caches
+    simulate(reduced, (0.0, 1e-4), theta_dot0=W)
     out = {"machine": machine_info(), "T_s": T, "theta_dot0": W}
     out["anatomy_full"] = anatomy(plant, log)
+    out["anatomy_reduced"] = anatomy(reduced, log)
     if anatomy_only:
         return out
+    # the full and the reduced plant's defaults interleaved, best of ``repeats``
+    # each: their ratio is measured under the same load
+    rows = {"full": [], "reduced": []}
+    for _ in range(repeats):
+        for key, pl in (("full", plant), ("reduced", reduced)):
+            rows[key].append(_run(pl, 1))
+    for key in rows:
+        best = min(rows[key], key=lambda r: r["wall_best_s"])
+        best = dict(best, walls=[r["wall_best_s"] for r in rows[key]],
+                    cpus=[r["cpu_of_best_s"] for r in rows[key]])
+        out[f"{key} plant, default (interleaved)"] = best
+        log(f"{key} plant, default: wall {best['wall_best_s']:.2f} s (cpu "
+            f"{best['cpu_of_best_s']:.2f} s), real-time factor {best['real_time_factor']:.4f} "
+            f"(cpu-based {best['real_time_factor_cpu']:.4f}), nfev {best['nfev']}")
+    out["reduced / full speed (wall, best of each)"] = (
+        out["full plant, default (interleaved)"]["wall_best_s"]
+        / out["reduced plant, default (interleaved)"]["wall_best_s"])
+    log(f"reduced / full speed: {out['reduced / full speed (wall, best of each)']:.2f} x")
     cfgs = [("default", {}), ("default, load 31 N m", {"load": 31.0}),
             ("default, outputs='sensors'", {"outputs": "sensors"})]
     if not skip_old:
@@ -125,6 +149,11 @@ def main(repeats: int, skip_old: bool, log=print, anatomy_only: bool = False) ->
         reps = repeats if name.startswith("default") else 1
         row = _run(plant, reps, **kw)
         out[name] = row
+        if name.startswith("default"):
+            row_r = _run(reduced, reps, **kw)
+            out[f"reduced plant, {name}"] = row_r
+            log(f"reduced plant, {name}: wall {row_r['wall_best_s']:.2f} s, real-time factor "
+                f"{row_r['real_time_factor']:.4f}, nfev {row_r['nfev']}")
         log(f"{name}: wall {row['wall_best_s']:.2f} s (cpu {row['cpu_of_best_s']:.2f} s), "
             f"real-time factor {row['real_time_factor']:.4f} (cpu-based "
             f"{row['real_time_factor_cpu']:.4f}), nfev {row['nfev']}, load {row['loadavg']}")
@@ -138,4 +167,5 @@ if __name__ == "__main__":
     ap.add_argument("--anatomy-only", action="store_true")
     ap.add_argument("--out", default=str(Path(__file__).with_name("realtime.json")))
     a = ap.parse_args()
-    Path(a.out).write_text(json.dumps(main(a.repeats, a.skip_old, anatomy_only=a.anatomy_only), indent=1, default=str))
+    res = main(a.repeats, a.skip_old, anatomy_only=a.anatomy_only)
+    Path(a.out).write_text(json.dumps(res, indent=1, default=str))

@@ -28,6 +28,7 @@ __all__ = [
     "frame_placement",
     "frame_jacobian",
     "mass_matrix",
+    "mass_matrix_fast",
     "nonlinear_effects",
     "potential_energy",
     "kinetic_energy",
@@ -179,6 +180,23 @@ def frame_acceleration(model, data, fid: int, ref=LOCAL_WORLD_ALIGNED):
 def mass_matrix(model, data, q) -> np.ndarray:
     """Full symmetric joint-space mass matrix (crba fills only the upper triangle)."""
     m = pin.crba(model, data, q)
+    return np.triu(m) + np.triu(m, 1).T
+
+
+_CRBA_SYMMETRIC: bool | None = None
+
+
+def mass_matrix_fast(model, data, q) -> np.ndarray:
+    """:func:`mass_matrix` without the symmetrising copy where the binding returns the
+    full matrix (pin 4.1's Python ``crba`` does; the C++ fills the upper
+    triangle). Checked on the first call of the process (against the upper
+    triangle mirrored, exactly); if it is not symmetric, mirrored every call."""
+    global _CRBA_SYMMETRIC
+    m = pin.crba(model, data, q)
+    if _CRBA_SYMMETRIC is None:
+        _CRBA_SYMMETRIC = bool(np.array_equal(m, np.triu(m) + np.triu(m, 1).T))
+    if _CRBA_SYMMETRIC:
+        return m
     return np.triu(m) + np.triu(m, 1).T
 
 

@@ -26,7 +26,6 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
-from . import _pin as P
 from .plant import FRICTION_TERMS, AssemblyError
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -154,12 +153,10 @@ class PlantODE:
         t_load = f.load_torque(t)
         tau, power, fric = plant.applied_forces(q, v, p_gas, t_load, friction=f.friction,
                                                 kinematics=kin)
-        a = P.constraint_dynamics(plant.model, plant.data, q, v, tau, plant.constraint_models,
-                                  plant.constraint_datas, plant.prox)
-        it = int(plant.prox.iter)
+        a, it = plant.accelerations(q, v, tau, kinematics_ready=plant.elastic)
         if it > self.max_solver_iterations:
             self.max_solver_iterations = it
-        return np.array(a), power, p_gas, t_load, fric, kin
+        return a, power, p_gas, t_load, fric, kin
 
     def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
         """dy/dt at (t, y), shape (n,)."""
@@ -229,10 +226,16 @@ def coupled_modes(plant: CrankSlider, q: np.ndarray) -> tuple[np.ndarray, np.nda
     the reduced mass matrix (A the constrained inverse mass matrix) and K_r
     the joint stiffness. Returns (omega^2 in 1/s^2 ascending, shape (n,);
     shapes (n_independent, n) with unit modal mass); the first is the
-    rigid rotation (omega^2 ~ 0).
+    rigid rotation (omega^2 ~ 0). For a reduced plant
+    (:mod:`crank_slider.reduction`) the same on its independent reduced
+    coordinates (crank rotation and modal amplitudes).
     """
     import scipy.linalg as sla
 
+    if plant.basis is not None:
+        from .reduction import reduced_coupled_modes
+
+        return reduced_coupled_modes(plant, q)
     ind = plant.independent
     a_inv = plant.constrained_inverse_mass(q)
     m_r = np.linalg.inv(a_inv[np.ix_(ind, ind)])
@@ -300,16 +303,16 @@ def initial_deflection(ode: PlantODE, t: float, q: np.ndarray, v: np.ndarray, *,
     info["modes_static"] = int(sel.sum())
     if not sel.any():
         return q, v, info
-    ind = plant.independent
+    e, lsel, m_ii = _independent_frame(plant, q)
     phi_s = phi[:, sel]
-    proj = phi_s.T @ np.linalg.inv(plant.constrained_inverse_mass(q)[np.ix_(ind, ind)])
+    proj = phi_s.T @ m_ii
     w2_s = w2[sel]
     eta = np.zeros(w2_s.size)
     c_idx, c_w = plant.crank_projection()
     theta0 = float(c_w @ q[c_idx])
     q_rigid, v_rigid = q.copy(), v.copy()
     try:
-        q, v = _newton_deflection(ode, t, q, v, ind, proj, phi_s, w2_s, eta, c_idx, c_w,
+        q, v = _newton_deflection(ode, t, q, v, e, lsel, proj, phi_s, w2_s, eta, c_idx, c_w,
                                   theta0, max_iter, tol, info)
     except AssemblyError as exc:
         info["fallback"] = f"zero deflection: {exc}"
@@ -328,14 +331,30 @@ def initial_deflection(ode: PlantODE, t: float, q: np.ndarray, v: np.ndarray, *,
 MAX_STATIC_DEFLECTION = 0.05
 
 
-def _newton_deflection(ode, t, q, v, ind, proj, phi_s, w2_s, eta, c_idx, c_w, theta0,
+def _independent_frame(plant, q):
+    """(E (nv, ni), L (ni, nv), M_ii (ni, ni)): joint increments per independent-coordinate
+    increment, independent coordinates of a joint vector, and the mass matrix on
+    the independent coordinates (closures eliminated) of the coordinates that
+    :func:`coupled_modes` uses."""
+    if plant.basis is not None:
+        from .reduction import reduced_frame
+
+        e, lsel, m_ii, _ = reduced_frame(plant, q)
+        return e, lsel, m_ii
+    ind = plant.independent
+    e = np.zeros((plant.nv, ind.size))
+    e[ind, np.arange(ind.size)] = 1.0
+    return e, e.T, np.linalg.inv(plant.constrained_inverse_mass(q)[np.ix_(ind, ind)])
+
+
+def _newton_deflection(ode, t, q, v, e, lsel, proj, phi_s, w2_s, eta, c_idx, c_w, theta0,
                        max_iter, tol, info):
     plant = ode.plant
     for k in range(max_iter):
         a = ode.evaluate(t, q, v)[0]
-        d_eta = (proj @ a[ind]) / w2_s
+        d_eta = (proj @ (lsel @ a)) / w2_s
         eta += d_eta
-        q[ind] += phi_s @ d_eta
+        q += e @ (phi_s @ d_eta)
         # keep the rigid crank angle (the plant's mean rotation) where it was:
         # a rigid turn of the crank joint moves it one for one
         q[plant.i_crank] += theta0 - float(c_w @ q[c_idx])

@@ -21,7 +21,7 @@ from typing import Any, Protocol
 import numpy as np
 from scipy.integrate import solve_ivp
 
-__all__ = ["Integrator", "Segment", "SolveIvp", "as_integrator"]
+__all__ = ["Integrator", "Segment", "SolveIvp", "FixedStepRK4", "as_integrator"]
 
 
 @dataclass
@@ -125,6 +125,124 @@ class SolveIvp:
         status = -1 if sol.status < 0 else int(sol.status)
         return Segment(float(sol.t[-1]), sol.y[:, -1].copy(), sol.sol, status, sol.message,
                        t_ev, y_ev, int(sol.njev), int(sol.nlu))
+
+
+class FixedStepRK4:
+    """Classical 4th-order Runge-Kutta at a fixed step: the explicit scheme of the reduced plant.
+
+    Each chunk ``(t_a, t_b)`` is cut into ``ceil((t_b - t_a) / step)`` equal
+    steps; four right-hand sides a step (plus one at the chunk's end for the
+    dense output). Dense output is the cubic Hermite interpolant of the step
+    ends' states and derivatives (4th-order steps, 3rd-order in between).
+    Events as in ``solve_ivp``: a sign change of ``g`` between step ends (in
+    the event's ``direction``) is located by Brent's method on the dense
+    output; a terminal one ends the chunk there. ``rtol`` and ``atol`` are
+    accepted and ignored (no error control: the step is the accuracy knob).
+
+    Parameters
+    ----------
+    step : float
+        Step in s, > 0. RK4 is stable for undamped modes up to
+        omega * step = 2.83; :attr:`CrankSlider.default_integrator` picks it
+        from the reduced plant's highest coupled mode.
+    """
+
+    name = "RK4"
+
+    def __init__(self, step: float) -> None:
+        if not (isinstance(step, (int, float)) and np.isfinite(step) and 0 < step < 1e-2):
+            raise ValueError(f"step must be a time step in s in (0, 0.01), got {step!r}")
+        self.step = float(step)
+
+    def __repr__(self) -> str:
+        return f"FixedStepRK4(step={self.step:.4g})"
+
+    def integrate(self, ode, t_span, y0, *, rtol=None, atol=None, events=()) -> Segment:
+        from scipy.optimize import brentq
+
+        t_a, t_b = float(t_span[0]), float(t_span[1])
+        n = max(1, int(np.ceil((t_b - t_a) / self.step - 1e-9)))
+        h = (t_b - t_a) / n
+        ts = [t_a]
+        ys = [np.array(y0, dtype=float)]
+        f = ode(t_a, ys[0])
+        fs = [f]
+        events = list(events)
+        g_prev = [float(ev(t_a, ys[0])) for ev in events]
+        t_ev: list[list[float]] = [[] for _ in events]
+        y_ev: list[list[np.ndarray]] = [[] for _ in events]
+        status, message = 0, "reached the end of the chunk"
+        y = ys[0]
+        for k in range(n):
+            t = t_a + k * h
+            k1 = f
+            k2 = ode(t + 0.5 * h, y + 0.5 * h * k1)
+            k3 = ode(t + 0.5 * h, y + 0.5 * h * k2)
+            k4 = ode(t + h, y + h * k3)
+            y = y + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+            t_new = t_b if k == n - 1 else t_a + (k + 1) * h
+            if not np.all(np.isfinite(y)):
+                return Segment(ts[-1], ys[-1], _Hermite(ts, ys, fs), -1,
+                               f"non-finite state at t = {t_new:.6g} s (step {h:.3g} s "
+                               "beyond the stability limit?)")
+            f = ode(t_new, y)
+            ts.append(t_new)
+            ys.append(y)
+            fs.append(f)
+            stop_at = None
+            for i, ev in enumerate(events):
+                g_new = float(ev(t_new, y))
+                g_old = g_prev[i]
+                g_prev[i] = g_new
+                d = getattr(ev, "direction", 0)
+                crossed = (g_old < 0 <= g_new and d >= 0) or (g_old > 0 >= g_new and d <= 0)
+                if not crossed or g_old == 0:
+                    continue
+                dense = _Hermite(ts[-2:], ys[-2:], fs[-2:])
+                te = brentq(lambda tt, ev=ev, dense=dense: float(ev(tt, dense(tt)[:, 0])),
+                            ts[-2], t_new, xtol=1e-14 * max(1.0, abs(t_new)))
+                ye = dense(te)[:, 0]
+                t_ev[i].append(te)
+                y_ev[i].append(ye)
+                term = getattr(ev, "terminal", False)
+                count = (1 if term else 0) if isinstance(term, (bool, np.bool_)) else int(term)
+                if count and len(t_ev[i]) >= count and (stop_at is None or te < stop_at[0]):
+                    stop_at = (te, ye)
+            if stop_at is not None:
+                te, ye = stop_at
+                sol = _Hermite(ts, ys, fs)
+                return Segment(te, ye, sol, 1, "a termination event occurred",
+                               [np.array(x) for x in t_ev],
+                               [np.array(x).reshape(-1, y.size) for x in y_ev])
+        return Segment(t_b, y.copy(), _Hermite(ts, ys, fs), status, message,
+                       [np.array(x) for x in t_ev],
+                       [np.array(x).reshape(-1, y.size) for x in y_ev])
+
+
+class _Hermite:
+    """Piecewise cubic Hermite interpolant through (t_k, y_k, f_k); call with times (m,)
+    (or a scalar) to get states (n, m)."""
+
+    def __init__(self, ts, ys, fs) -> None:
+        self.t = np.asarray(ts, dtype=float)
+        self.y = np.asarray(ys, dtype=float)
+        self.f = np.asarray(fs, dtype=float)
+
+    def __call__(self, t) -> np.ndarray:
+        tt = np.atleast_1d(np.asarray(t, dtype=float))
+        if self.t.size == 1:
+            return np.repeat(self.y[:1].T, tt.size, axis=1)
+        k = np.clip(np.searchsorted(self.t, tt, side="right") - 1, 0, self.t.size - 2)
+        h = self.t[k + 1] - self.t[k]
+        s = ((tt - self.t[k]) / h)[:, None]
+        h = h[:, None]
+        h00 = 2 * s**3 - 3 * s**2 + 1
+        h10 = s**3 - 2 * s**2 + s
+        h01 = -2 * s**3 + 3 * s**2
+        h11 = s**3 - s**2
+        out = (h00 * self.y[k] + h10 * h * self.f[k] + h01 * self.y[k + 1]
+               + h11 * h * self.f[k + 1])
+        return out.T
 
 
 def as_integrator(method, options: dict) -> Integrator:

@@ -44,6 +44,8 @@ class PlantDescription:
         Closure Baumgarte gains Kp (1/s^2) and Kd (1/s).
     solver_accuracy, solver_mu, solver_max_iter : float, float, int
         Pinocchio proximal settings of the constrained dynamics.
+    reduction : ModalReduction or None
+        The Ritz reduction of the elastic plant (None: the full lumped plant).
     """
 
     params: EngineParameters
@@ -53,6 +55,7 @@ class PlantDescription:
     solver_accuracy: float = 1e-12
     solver_mu: float = 1e-9
     solver_max_iter: int = 30
+    reduction: object = None
 
     def build(self) -> CrankSlider:
         """The plant this describes (builds the URDF and the Pinocchio model)."""
@@ -60,7 +63,7 @@ class PlantDescription:
 
         return CrankSlider(self.params, self.elastic, spec=self.spec, baumgarte=self.baumgarte,
                            solver_accuracy=self.solver_accuracy, solver_mu=self.solver_mu,
-                           solver_max_iter=self.solver_max_iter)
+                           solver_max_iter=self.solver_max_iter, reduction=self.reduction)
 
 
 @dataclass

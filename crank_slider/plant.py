@@ -142,6 +142,13 @@ class CrankSlider:
     solver_accuracy, solver_mu, solver_max_iter : float, float, int
         Pinocchio proximal settings. The closure rows are independent, so a
         tiny regularisation mu converges in a few iterations.
+    reduction : None, "modal" or ModalReduction
+        None (default): the full lumped elastic plant. "modal": its
+        component-mode (Ritz) reduction, :mod:`crank_slider.reduction` (5
+        crankshaft modes, 1 rod mode and a static correction for the crank-pin
+        force, of the same Pinocchio model, the closures kept); a
+        :class:`~crank_slider.reduction.ModalReduction` chooses the modes.
+        Elastic plant only.
 
     Attributes
     ----------
@@ -162,11 +169,18 @@ class CrankSlider:
                  spec: ElasticSpec | None = None,
                  baumgarte: tuple[float, float] = (1.0e4, 200.0),
                  solver_accuracy: float = 1e-12, solver_mu: float = 1e-9,
-                 solver_max_iter: int = 30) -> None:
+                 solver_max_iter: int = 30, reduction=None) -> None:
         from .params import EngineParameters
+        from .reduction import ModalReduction
 
         if not isinstance(params, EngineParameters):
             raise TypeError(f"params must be an EngineParameters, got {type(params).__name__}")
+        self.reduction = ModalReduction.coerce(reduction)
+        if self.reduction is not None and not elastic:
+            raise ValueError("reduction applies to the elastic plant only (elastic=True), "
+                             f"got elastic={elastic!r} with reduction={reduction!r}")
+        self.basis = None
+        self._zero_v = None
         self.params = params
         self.elastic = bool(elastic)
         self.spec = spec or ElasticSpec()
@@ -239,7 +253,8 @@ class CrankSlider:
         self.constraint_models, _ = P.constraint_vectors(self._closures)
         self.description = PlantDescription(params, self.elastic, self.spec,
                                             (float(kp), float(kd)), float(solver_accuracy),
-                                            float(solver_mu), int(solver_max_iter))
+                                            float(solver_mu), int(solver_max_iter),
+                                            self.reduction)
         self.workspace = self.create_workspace()
         self._area = params.piston_area
         self._rigid_plant: CrankSlider | None = None if self.elastic else self
@@ -247,6 +262,11 @@ class CrankSlider:
         self._damping = None
         if self.elastic:
             self._setup_modes()
+        if self.reduction is not None:
+            from .reduction import build_basis
+
+            self.basis = build_basis(self, self.reduction)
+            self._zero_v = np.zeros(self.nv)
 
     # ------------------------------------------------------ model / workspace
     @classmethod
@@ -331,6 +351,17 @@ class CrankSlider:
             j2 = P.frame_jacobian(m, d, q, f2)[:3]
             rows.append(r1.T @ (j2 - j1))
         return np.vstack(rows)
+
+    def _closure_drift_from_data(self) -> np.ndarray:
+        """:meth:`closure_drift` from the velocities and zero-acceleration accelerations
+        already in ``data`` (after ``forwardKinematics(q, v, 0)``)."""
+        m, d = self.model, self.data
+        out = []
+        for f1, f2 in self._closure_frames:
+            a1 = P.frame_classical_acceleration(m, d, f1)
+            a2 = P.frame_classical_acceleration(m, d, f2)
+            out.append(d.oMf[f1].rotation.T @ (a2 - a1))
+        return np.concatenate(out)
 
     def closure_drift(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """gamma = d(J)/dt v of the closures at a consistent state, shape (rows,).
@@ -437,10 +468,33 @@ class CrankSlider:
         tau : ndarray, shape (nv,)
             Generalized forces (N m, N), gravity excluded (the model has it).
         """
+        if self.basis is not None:
+            from .reduction import reduced_dynamics
+
+            a, lam = reduced_dynamics(self, q, v, tau)
+            return DynamicsSolution(a, -lam, 0, 0.0)
         a = P.constraint_dynamics(self.model, self.data, q, v, tau, self.constraint_models,
                                   self.constraint_datas, self.prox)
         return DynamicsSolution(np.array(a), np.array(self.data.lambda_c),
                                 int(self.prox.iter), float(self.prox.absolute_residual))
+
+    def accelerations(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, *,
+                      kinematics_ready: bool = False) -> tuple[np.ndarray, int]:
+        """Joint accelerations (nv,) under the closures and the solver iterations used.
+
+        The right-hand side's dynamics: Pinocchio's ``constraintDynamics`` for
+        the full plant (iterations of its proximal solver), the reduced KKT
+        solve of :func:`~crank_slider.reduction.reduced_dynamics` for a
+        reduced one (0 iterations: a direct solve). ``kinematics_ready``:
+        ``data`` already holds this q's :meth:`station_kinematics`.
+        """
+        if self.basis is not None:
+            from .reduction import reduced_dynamics
+
+            return reduced_dynamics(self, q, v, tau, kinematics_ready=kinematics_ready)[0], 0
+        a = P.constraint_dynamics(self.model, self.data, q, v, tau, self.constraint_models,
+                                  self.constraint_datas, self.prox)
+        return np.array(a), int(self.prox.iter)
 
     def energy(self, q: np.ndarray, v: np.ndarray) -> tuple[float, float]:
         """(kinetic, potential) energy in J; potential is gravity plus springs."""
@@ -497,7 +551,8 @@ class CrankSlider:
     # ------------------------------------------------------------ state, API
     @property
     def kind(self) -> str:
-        """``"elastic"`` or ``"rigid"``."""
+        """``"elastic"`` or ``"rigid"`` (a reduced elastic plant is ``"elastic"``; see
+        :attr:`reduction`)."""
         return "elastic" if self.elastic else "rigid"
 
     def initial_state(self, theta: float, theta_dot: float) -> tuple[np.ndarray, np.ndarray]:
@@ -619,7 +674,32 @@ class CrankSlider:
         rtol 1e-6 from zero deflection with finite-difference Jacobians: 69 k
         right-hand sides a cycle. Pass ``rtol`` for tighter results.
         """
+        if self.basis is not None:
+            from .integrators import FixedStepRK4
+
+            return FixedStepRK4(self.reduced_step), 1e-4
         return ("Radau", 1e-4) if self.elastic else ("DOP853", 1e-10)
+
+    #: omega_max * step of the reduced plant's default RK4 (stability limit 2.83)
+    REDUCED_OMEGA_STEP = 2.0
+
+    @property
+    def reduced_step(self) -> float:
+        """Default RK4 step (s) of a reduced plant: ``REDUCED_OMEGA_STEP`` over its highest
+        coupled angular frequency, the largest over crank angles 0, 15, ..., 345 deg
+        (it varies with the rod's angle: 5.2 kHz at TDC, 4.9 kHz at 40 deg for
+        the default engine)."""
+        if self.basis is None:
+            raise ValueError("reduced_step is for a reduced plant (reduction='modal')")
+        if getattr(self, "_reduced_step", None) is None:
+            from .reduction import reduced_coupled_modes
+
+            w2max = 0.0
+            for th in np.radians(np.arange(0.0, 360.0, 15.0)):
+                q, _ = self.assemble(float(th))
+                w2max = max(w2max, float(reduced_coupled_modes(self, q)[0].max()))
+            self._reduced_step = self.REDUCED_OMEGA_STEP / math.sqrt(w2max)
+        return self._reduced_step
 
     @property
     def default_projection_deg(self) -> float:
@@ -706,6 +786,8 @@ class CrankSlider:
         w_r, s_r, rig_r = constrained_modes(mr, kr, g_rod)
         w_r, s_r = w_r[~rig_r], s_r[~rig_r]  # unit modal mass
         c_r = mr @ s_r.T @ np.diag(2 * zeta * w_r) @ s_r @ mr
+        self._rod_shapes, self._rod_dofs = s_r, rod_dofs
+        self._crank_alone = (mc, kc, g_row[:, crank_dofs])
         self.rod_frequencies_hz = w_r / (2 * np.pi)
         damp = np.zeros((self.nv, self.nv))
         damp[np.ix_(crank_dofs, crank_dofs)] = c_c
@@ -948,6 +1030,10 @@ class CrankSlider:
         """
         import scipy.linalg as sla
 
+        if self.basis is not None:
+            from .reduction import reduced_constrained_inverse_mass
+
+            return reduced_constrained_inverse_mass(self, q)
         m = self.mass_matrix(q)
         g = self.closure_jacobian(q)
         c = sla.cho_factor(m)

@@ -753,9 +753,8 @@ def _signals(plant, t, qs, vs, gas_model, pcc, load_fn, load_const, friction) ->
         t_load = forcing.load_torque(t[i])
         tau, _, fric = plant.applied_forces(q, v, p_gas, t_load, friction=friction,
                                             kinematics=kin)
-        a = np.array(P.constraint_dynamics(m, d, q, v, tau, plant.constraint_models,
-                                           plant.constraint_datas, plant.prox))
-        out["solver_iterations"][i] = int(plant.prox.iter)
+        a, out["solver_iterations"][i] = plant.accelerations(q, v, tau,
+                                                             kinematics_ready=plant.elastic)
         obs = plant.observe(q, v, a, kinematics=kin)
         for k, val in obs.items():
             if k in out:

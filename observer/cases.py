@@ -134,8 +134,12 @@ class PlantRecord:
 
 def simulate_case_plant(case: int, *, params: EngineParameters | None = None,
                         cycles: float = 4.0, sample_rate: float = 1.0e5,
-                        progress: bool = False) -> PlantRecord:
-    """The elastic plant's part of a case (the expensive part; reusable)."""
+                        progress: bool = False, reduction=None) -> PlantRecord:
+    """The elastic plant's part of a case (the expensive part; reusable).
+
+    ``reduction``: passed to :class:`~crank_slider.CrankSlider` (None: the
+    full lumped plant; "modal": its component-mode reduction).
+    """
     if case not in CASES:
         raise ValueError(f"case must be 1 or 2, got {case!r}")
     if not (math.isfinite(cycles) and cycles >= 1):
@@ -145,7 +149,7 @@ def simulate_case_plant(case: int, *, params: EngineParameters | None = None,
     spec = CASES[case]
     params = params or EngineParameters.default()
     wall = time.perf_counter()
-    plant = CrankSlider(params, elastic=True)
+    plant = CrankSlider(params, elastic=True, reduction=reduction)
     w0, load = spec["theta_dot0"], spec["load"]
     t_end = cycles * 4 * math.pi / (0.85 * w0)  # the engine slows: margin for >= cycles
     dt = 1.0 / sample_rate
@@ -170,8 +174,8 @@ def run_case(case: int, *, params: EngineParameters | None = None, cycles: float
              sample_rate: float = 1.0e5, output_step_deg: float = 0.5,
              nominal_factor: float = 0.8, nominal: NominalModel | None = None,
              gains=None, observer_x0=None, progress: bool = False,
-             record: PlantRecord | None = None, y_transform=None, **gain_options
-             ) -> CaseResult:
+             record: PlantRecord | None = None, y_transform=None, reduction=None,
+             **gain_options) -> CaseResult:
     """Run case 1 (700 rpm) or 2 (1432 rpm) end to end.
 
     Parameters
@@ -193,6 +197,9 @@ def run_case(case: int, *, params: EngineParameters | None = None, cycles: float
         Initial estimate; default the paper's (0, 5e-5, 5e-5, w_obs, 0, 0).
     record : PlantRecord, optional
         A plant run of this case from :func:`simulate_case_plant` to reuse.
+    reduction : None or "modal", optional
+        The elastic plant to run when ``record`` is not given (None: the full
+        lumped plant; "modal": its reduction, :mod:`crank_slider.reduction`).
     y_transform : callable, optional
         ``y_transform(t, y) -> y_meas`` applied to the sensor stream before
         the observer sees it (noise, encoder quantisation).
@@ -201,7 +208,8 @@ def run_case(case: int, *, params: EngineParameters | None = None, cycles: float
     """
     if record is None:
         record = simulate_case_plant(case, params=params, cycles=cycles,
-                                     sample_rate=sample_rate, progress=progress)
+                                     sample_rate=sample_rate, progress=progress,
+                                     reduction=reduction)
     elif record.case != case:
         raise ValueError(f"record is of case {record.case}, not {case}")
     spec = CASES[case]
