@@ -163,6 +163,10 @@ class CrankSlider:
     workspace : Workspace
         Pinocchio Data, constraint datas and solver settings the algorithms
         write into (``data``, ``constraint_datas`` and ``prox`` read it).
+    reduction : ModalReduction or None
+        The Ritz reduction (None: the full lumped plant).
+    basis : ReducedBasis or None
+        Its constant basis T (nv, nr); states stay joint vectors q = T z.
     """
 
     def __init__(self, params: EngineParameters, elastic: bool = True, *,
@@ -670,9 +674,17 @@ class CrankSlider:
         (12.9 k); at 700 rpm 6.9e-4 at 2e-4 but 1.6e-3 at 3e-4, so 2e-4 is
         the loosest tried that meets it at both speeds. The closure residual
         (below 1e-9 m in the physics tests) then needs 1e-4 with 15-degree
-        projections (:attr:`default_projection_deg`), the default. Before issue 12 the default was
-        rtol 1e-6 from zero deflection with finite-difference Jacobians: 69 k
-        right-hand sides a cycle. Pass ``rtol`` for tighter results.
+        projections (:attr:`default_projection_deg`), the default. A reduced plant
+        (``reduction="modal"``) is not stiff: fixed-step RK4
+        (:class:`~crank_slider.integrators.FixedStepRK4`) at omega_max h = 2
+        (:attr:`reduced_step`, 30 us for the default engine; stability limit
+        2.83), 5.6 k right-hand sides a 1432 rpm cycle; q1..q4 within 3.7e-4
+        (1432 rpm) and 1.3e-4 (700 rpm) of their amplitude against DOP853 at
+        rtol 1e-10 of the same plant (``rtol`` is ignored by that scheme; pass
+        ``method=FixedStepRK4(h)`` for another step). Before issue 12 the
+        default was rtol 1e-6 from zero deflection with finite-difference
+        Jacobians: 69 k right-hand sides a cycle. Pass ``rtol`` for tighter
+        results.
         """
         if self.basis is not None:
             from .integrators import FixedStepRK4

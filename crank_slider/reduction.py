@@ -48,6 +48,8 @@ import scipy.linalg as sla
 
 from . import _pin as P
 
+_gesv = sla.lapack.dgesv
+
 if TYPE_CHECKING:  # pragma: no cover
     from .plant import CrankSlider
 
@@ -262,7 +264,11 @@ def reduced_dynamics(plant: CrankSlider, q: np.ndarray, v: np.ndarray, tau: np.n
     kkt[:nr, :nr] = mz
     kkt[:nr, nr:] = gz.T
     kkt[nr:, :nr] = gz
-    sol = np.linalg.solve(kkt, np.concatenate([t.T @ (tau - h), rhs_c]))
+    # LAPACK's gesv directly: half the cost of np.linalg.solve's checks at this size
+    _, _, sol, info = _gesv(kkt, np.concatenate([t.T @ (tau - h), rhs_c]))
+    if info != 0:
+        raise np.linalg.LinAlgError(f"singular reduced KKT matrix (gesv info {info}) at "
+                                    f"crank angle {float(q[plant.i_crank]):.6g} rad")
     return t @ sol[:nr], sol[nr:]
 
 

@@ -313,7 +313,8 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
         the :class:`~crank_slider.integrators.Integrator` interface (e.g.
         ``SolveIvp("Radau", jacobian="finite-difference")``). Default: the
         plant's :attr:`~crank_slider.plant.CrankSlider.default_integrator`
-        (rigid: DOP853 at rtol 1e-10; elastic: Radau at rtol 1e-4, see there).
+        (rigid: DOP853 at rtol 1e-10; elastic: Radau at rtol 1e-4; reduced elastic,
+        ``reduction="modal"``: fixed-step RK4, see there).
     rtol, atol, **options
         Tolerances and options of the integrator (``**options`` go to
         ``solve_ivp`` when ``method`` is a name). ``atol`` defaults to
