@@ -222,7 +222,7 @@ def _rms_rel(a, b):
 def test_reduced_signals_within_2_percent_of_the_full_plant(full, reduced, w):
     # one firing cycle from TDC, each plant with its defaults: y1 - theta
     # (the twist at the gear end) and q1..q3 within 2 % RMS of the full
-    # plant's (issue 12). Measured at 1432 rpm: 1e-4 .. 1e-3
+    # plant's (issue 12). Measured: 8e-6 .. 4.4e-4 (1432 rpm), 1e-5 .. 2.9e-4 (700)
     t_end = 4 * math.pi / w
     rf = simulate(full, (0.0, t_end), theta_dot0=w)
     rr = simulate(reduced, (0.0, t_end), theta_dot0=w)
