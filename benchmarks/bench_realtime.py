@@ -4,13 +4,20 @@
 friction, no load, outputs every degree, default start, default integrator),
 one engine cycle (720 deg) at 1432 rpm (150 rad/s): real-time factor =
 simulated time / wall time, best of three. The same with load 31 N m (the
-cases' level), and, once each in the same process for the ratios, the
+cases' level), the reduced plant (``reduction="modal"``, its default RK4)
+interleaved with the full one (best of three each, and their ratio under
+the same load), and, once each in the same process for the ratios, the
 configuration before issue 12 (zero start, finite-difference Jacobian, rtol
 1e-6) and intermediate ones. CPU times are given too: the machine is shared,
 and wall time above CPU time means the run was descheduled.
 
-Usage: ``python benchmarks/bench_realtime.py [--repeats 3] [--skip-old]``;
-writes ``benchmarks/realtime.json``.
+``anatomy`` says where one default cycle's time goes: right-hand sides
+(count and cost of one, timed alone at a mid-cycle state), Jacobians and LU
+decompositions (counts), and the output signals (``evaluate_signals`` on
+the run's own samples, timed alone).
+
+Usage: ``python benchmarks/bench_realtime.py [--repeats 3] [--skip-old]
+[--anatomy-only]``; writes ``benchmarks/realtime.json``.
 """
 
 from __future__ import annotations
@@ -51,10 +58,85 @@ def _run(plant, repeats: int, **kw) -> dict:
             "loadavg": list(os.getloadavg())}
 
 
-def main(repeats: int, skip_old: bool, log=print) -> dict:
+def _best_us(fn, number: int, repeat: int = 3) -> tuple[float, float]:
+    """(best wall, CPU of that repeat) per call of fn in us."""
+    best = (math.inf, math.inf)
+    for _ in range(repeat):
+        c, w0 = time.process_time(), time.perf_counter()
+        for _ in range(number):
+            fn()
+        w = (time.perf_counter() - w0) / number * 1e6
+        if w < best[0]:
+            best = (w, (time.process_time() - c) / number * 1e6)
+    return best
+
+
+def anatomy(plant, log=print, **kw) -> dict:
+    """Where one default cycle at 1432 rpm goes (one run, then its parts timed alone)."""
+    import numpy as np
+
+    from crank_slider.dynamics import Forcing, PlantODE
+    from crank_slider.gas import WiebeDieselPressure
+    from crank_slider.simulate import evaluate_signals
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        c, w0 = time.process_time(), time.perf_counter()
+        res = simulate(plant, (0.0, T), theta_dot0=W, **kw)
+        wall, cpu = time.perf_counter() - w0, time.process_time() - c
+    st = res.stats
+    c, w0 = time.process_time(), time.perf_counter()
+    evaluate_signals(plant, res.t, res.q, res.v)
+    sig_wall, sig_cpu = time.perf_counter() - w0, time.process_time() - c
+    ode = PlantODE(plant, Forcing(WiebeDieselPressure.for_engine(plant.params),
+                                  plant.params.crankcase_pressure, 0.0, True))
+    i = res.t.size // 2
+    y = np.concatenate([res.q[i], res.v[i], np.zeros(ode.nw)])
+    rhs_us, rhs_cpu_us = _best_us(lambda: ode(0.0, y), 500)
+    jac_us = _best_us(lambda: ode.jac(0.0, y), 50)[0] if plant.elastic else 0.0
+    out = {"wall_s": wall, "cpu_s": cpu, "real_time_factor": T / wall, "nfev": st["nfev"],
+           "njev": st["njev"], "nlu": st["nlu"], "method": st["method"], "rtol": st["rtol"],
+           "samples": int(res.t.size), "rhs_us": rhs_us, "rhs_cpu_us": rhs_cpu_us,
+           "jac_us": jac_us, "rhs_total_s_est": st["nfev"] * rhs_us * 1e-6,
+           "signals_s": sig_wall, "signals_cpu_s": sig_cpu,
+           "signals_us_per_sample": sig_wall / res.t.size * 1e6,
+           "loadavg": list(os.getloadavg())}
+    kind = plant.kind if plant.reduction is None else f"{plant.kind}, {plant.reduction}"
+    log(f"anatomy ({kind}): "
+        f"wall {wall:.2f} s (cpu {cpu:.2f}), nfev {st['nfev']} x {rhs_us:.0f} us = "
+        f"{out['rhs_total_s_est']:.2f} s, njev {st['njev']} x {jac_us:.0f} us, nlu {st['nlu']}, "
+        f"signals {sig_wall:.2f} s ({out['signals_us_per_sample']:.0f} us x {res.t.size})")
+    return out
+
+
+def main(repeats: int, skip_old: bool, log=print, anatomy_only: bool = False) -> dict:
     plant = CrankSlider(EngineParameters.default())
+    reduced = CrankSlider(EngineParameters.default(), reduction="modal")
     simulate(plant, (0.0, 1e-4), theta_dot0=W)  # warm: gas table, caches
+    simulate(reduced, (0.0, 1e-4), theta_dot0=W)
     out = {"machine": machine_info(), "T_s": T, "theta_dot0": W}
+    out["anatomy_full"] = anatomy(plant, log)
+    out["anatomy_reduced"] = anatomy(reduced, log)
+    if anatomy_only:
+        return out
+    # the full and the reduced plant's defaults interleaved, best of ``repeats``
+    # each: their ratio is measured under the same load
+    rows = {"full": [], "reduced": []}
+    for _ in range(repeats):
+        for key, pl in (("full", plant), ("reduced", reduced)):
+            rows[key].append(_run(pl, 1))
+    for key in rows:
+        best = min(rows[key], key=lambda r: r["wall_best_s"])
+        best = dict(best, walls=[r["wall_best_s"] for r in rows[key]],
+                    cpus=[r["cpu_of_best_s"] for r in rows[key]])
+        out[f"{key} plant, default (interleaved)"] = best
+        log(f"{key} plant, default: wall {best['wall_best_s']:.2f} s (cpu "
+            f"{best['cpu_of_best_s']:.2f} s), real-time factor {best['real_time_factor']:.4f} "
+            f"(cpu-based {best['real_time_factor_cpu']:.4f}), nfev {best['nfev']}")
+    out["reduced / full speed (wall, best of each)"] = (
+        out["full plant, default (interleaved)"]["wall_best_s"]
+        / out["reduced plant, default (interleaved)"]["wall_best_s"])
+    log(f"reduced / full speed: {out['reduced / full speed (wall, best of each)']:.2f} x")
     cfgs = [("default", {}), ("default, load 31 N m", {"load": 31.0}),
             ("default, outputs='sensors'", {"outputs": "sensors"})]
     if not skip_old:
@@ -67,6 +149,11 @@ def main(repeats: int, skip_old: bool, log=print) -> dict:
         reps = repeats if name.startswith("default") else 1
         row = _run(plant, reps, **kw)
         out[name] = row
+        if name.startswith("default"):
+            row_r = _run(reduced, reps, **kw)
+            out[f"reduced plant, {name}"] = row_r
+            log(f"reduced plant, {name}: wall {row_r['wall_best_s']:.2f} s, real-time factor "
+                f"{row_r['real_time_factor']:.4f}, nfev {row_r['nfev']}")
         log(f"{name}: wall {row['wall_best_s']:.2f} s (cpu {row['cpu_of_best_s']:.2f} s), "
             f"real-time factor {row['real_time_factor']:.4f} (cpu-based "
             f"{row['real_time_factor_cpu']:.4f}), nfev {row['nfev']}, load {row['loadavg']}")
@@ -77,6 +164,8 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--skip-old", action="store_true")
+    ap.add_argument("--anatomy-only", action="store_true")
     ap.add_argument("--out", default=str(Path(__file__).with_name("realtime.json")))
     a = ap.parse_args()
-    Path(a.out).write_text(json.dumps(main(a.repeats, a.skip_old), indent=1, default=str))
+    res = main(a.repeats, a.skip_old, anatomy_only=a.anatomy_only)
+    Path(a.out).write_text(json.dumps(res, indent=1, default=str))

@@ -313,7 +313,8 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
         the :class:`~crank_slider.integrators.Integrator` interface (e.g.
         ``SolveIvp("Radau", jacobian="finite-difference")``). Default: the
         plant's :attr:`~crank_slider.plant.CrankSlider.default_integrator`
-        (rigid: DOP853 at rtol 1e-10; elastic: Radau at rtol 1e-4, see there).
+        (rigid: DOP853 at rtol 1e-10; elastic: Radau at rtol 1e-4; reduced elastic,
+        ``reduction="modal"``: fixed-step RK4, see there).
     rtol, atol, **options
         Tolerances and options of the integrator (``**options`` go to
         ``solve_ivp`` when ``method`` is a name). ``atol`` defaults to
@@ -753,9 +754,8 @@ def _signals(plant, t, qs, vs, gas_model, pcc, load_fn, load_const, friction) ->
         t_load = forcing.load_torque(t[i])
         tau, _, fric = plant.applied_forces(q, v, p_gas, t_load, friction=friction,
                                             kinematics=kin)
-        a = np.array(P.constraint_dynamics(m, d, q, v, tau, plant.constraint_models,
-                                           plant.constraint_datas, plant.prox))
-        out["solver_iterations"][i] = int(plant.prox.iter)
+        a, out["solver_iterations"][i] = plant.accelerations(q, v, tau,
+                                                             kinematics_ready=plant.elastic)
         obs = plant.observe(q, v, a, kinematics=kin)
         for k, val in obs.items():
             if k in out:
