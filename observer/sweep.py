@@ -15,6 +15,7 @@ Top-level keys (all optional except ``points`` and ``conditions``)::
                                   # default: EngineParameters.default()
     methods = ["raw", "kalman"]   # subset of observer.pipeline.METHODS; default: all
     nominal_factors = [0.8]       # nominal / engine parameters, each 0.5 .. 1.5; default [0.8]
+    description_errors = [0.0]    # engine-description errors e, each -0.5 .. 0.5; default [0.0]
     seeds = [0]                   # bench-noise seeds, integers 0 .. 2**63-1; default [0]
 
     [[points]]                    # operating points, at least one
@@ -32,6 +33,52 @@ Top-level keys (all optional except ``points`` and ``conditions``)::
     clock_hz = 80e6               #     AcquisitionSettings except ``seed`` (from ``seeds``);
                                   #     clock_hz = 0 means exact edge times (TOML has no None)
 
+What each method is given: the engine description and the nominal factor
+---------------------------------------------------------------------------
+The plant always runs the spec's engine. A description error ``e`` is what a
+user's engine file gets wrong, and every method is handed it:
+``estimate(record, params.scaled(1 - e), nominal_factor=nf)`` (masses,
+inertias, stiffnesses ``1 - e`` times the true ones; e = 0.2 is a description
+20 % low). P-omega (every method's last step) then uses ``params.scaled(1 -
+e)``, and the observers' nominal model is ``params.scaled(1 - e)`` times
+``nf`` again: the two factors multiply. A study of the description error
+alone sets ``nominal_factors = [1.0]`` (the nominal model *is* the user's
+description); the default ``[0.8]`` is the paper's 20 %-low nominal on top
+of an exact description. The score always uses the true engine: T_fa is
+P-omega on the plant's exact rigid motion with the true parameters.
+
+A study: one at a time around a base point, and small full factorials
+---------------------------------------------------------------------
+Instead of ``[[conditions]]`` (and ``description_errors``), a ``[study]``
+table describes the cases; :func:`parse_spec` expands it::
+
+    [study]
+    point = "1432 rpm"            # the base operating point: a [[points]] name (default:
+                                  # the first); every [[points]] entry must be used
+    description_error = 0.0       # the base engine-description error, -0.5 .. 0.5
+    [study.condition]             # the base sensor condition: a [[conditions]] table
+    base = "realistic"            #   (without name)
+    row_deg = 1.0
+    [study.vary]                  # one at a time: each key's values, all else at the base
+    point = ["700 rpm", "3000 rpm"]          # [[points]] names
+    description_error = [0.1, 0.2]
+    row_deg = [0.1, 0.5]          # ... any AcquisitionSettings field except seed, channels
+    pressure_phase_deg = [-0.5, 0.5]
+    [[study.factorial]]           # a full factorial of two or more of the same keys,
+    name = "noise x interval"     #   all else at the base (name optional)
+    angle_noise_rad = [0.0, 1e-5]
+    row_deg = [0.1, 1.0]
+
+The cases are the base, each ``vary`` value, and each factorial cell, each
+once (a cell equal to a one-at-a-time case or to the base is computed once).
+A case is (point, sensor condition, description error); a condition is named
+by its settings that differ from the base condition's (``"base"``,
+``"row_deg=0.1"``, ``"angle_noise_rad=1e-05, row_deg=0.1"``). One task per
+point, as ever: a point's task computes its own cases only.
+:func:`observer.study_report.write_report` turns the table of a study into
+figures, an error budget and a ranking (``crank-slider sweep`` runs it at the
+end of a study).
+
 Unknown keys are errors; every error is one line naming the key and the
 allowed values (:class:`SpecError`, a ``ParameterError``: exit status 2 on
 the command line).
@@ -43,8 +90,11 @@ Tasks and points
 holds plain values only (the engine as its parameter dictionary, the
 conditions as (key, value) pairs; no Pinocchio objects: the models are built
 on the worker) and is computed in one piece by :func:`run_task`: the plant
-run, then every condition x seed x nominal factor x method from it. Its
-rows (:data:`COLUMNS`: one per point and method) are the sweep's table.
+run, then every condition x description error x seed x nominal factor x
+method from it (of a study: its cases x seed x nominal factor x method). Its
+rows (:data:`COLUMNS`: one per point and method, with every setting of the
+row's sensor condition as a column, ``clock_hz`` 0 for exact times) are the
+sweep's table.
 
 Storage and resume
 ------------------
@@ -83,19 +133,29 @@ from typing import Any
 
 from crank_slider.errors import ParameterError
 
-__all__ = ["SpecError", "SweepSpec", "SweepTask", "PointSpec", "ConditionSpec", "COLUMNS",
-           "load_spec", "parse_spec", "expand", "task_key", "run_task", "noop_task",
-           "run_sweep", "collect", "make_client", "TASKS_DIR", "LOG_ENV"]
+__all__ = ["SpecError", "SweepSpec", "SweepTask", "PointSpec", "ConditionSpec", "StudyDesign",
+           "COLUMNS", "SETTING_COLUMNS", "STUDY_KEYS", "load_spec", "parse_spec", "expand",
+           "task_key", "run_task", "noop_task", "run_sweep", "collect", "make_client",
+           "condition_name", "TASKS_DIR", "LOG_ENV"]
 
 TASKS_DIR = "tasks"
 LOG_ENV = "CRANK_SLIDER_SWEEP_LOG"
 PLANTS = ("elastic", "rigid")
 BASES = ("default", "ideal", "realistic")
 
-#: Columns of the sweep table, in order: the point's fields, then the results.
-COLUMNS = ("point", "rpm", "load", "cycles", "plant", "condition", "seed", "nominal_factor",
-           "method", "eps_fe", "eps_fc", "fmep", "fmep_T_fa", "wall_s", "diverged", "error",
-           "task")
+#: The sensor condition's settings in the table (AcquisitionSettings fields, SI units;
+#: ``clock_hz`` 0 for exact edge times)
+SETTING_COLUMNS = ("rows", "row_deg", "lines", "quadrature", "clock_hz", "graduation_error_rad",
+                   "angle_noise_rad", "twist_noise_rad", "pressure_phase_deg",
+                   "pressure_offset_bar", "pressure_noise_bar", "load_ripple",
+                   "load_ripple_order")
+#: Columns of the sweep table, in order: the point's fields, the condition's name and
+#: settings, seed, nominal factor, description error, method, then the results.
+COLUMNS = ("point", "rpm", "load", "cycles", "plant", "condition", *SETTING_COLUMNS, "seed",
+           "nominal_factor", "description_error", "method", "eps_fe", "eps_fc", "fmep",
+           "fmep_T_fa", "wall_s", "diverged", "error", "task")
+#: Keys a study may vary: the point, the description error, and sensor settings
+STUDY_KEYS = ("point", "description_error", *SETTING_COLUMNS)
 
 
 class SpecError(ParameterError):
@@ -130,9 +190,46 @@ class ConditionSpec:
 
 
 @dataclass(frozen=True)
+class StudyDesign:
+    """A validated ``[study]`` table: the base and what varies around it.
+
+    Attributes
+    ----------
+    point : str
+        The base operating point (a :class:`PointSpec` name).
+    condition : ConditionSpec
+        The base sensor condition (named ``"base"``).
+    description_error : float
+        The base engine-description error (fraction; ``params.scaled(1 - e)``).
+    vary : tuple of (key, values)
+        One at a time: each key of :data:`STUDY_KEYS` with its values.
+    factorials : tuple of (name, ((key, values), ...))
+        Full factorials of two or more keys each.
+    """
+
+    point: str
+    condition: ConditionSpec
+    description_error: float
+    vary: tuple[tuple[str, tuple[Any, ...]], ...]
+    factorials: tuple[tuple[str, tuple[tuple[str, tuple[Any, ...]], ...]], ...]
+
+    def base_value(self, key: str) -> Any:
+        """The base's value of a study key (``clock_hz`` 0.0 for exact times)."""
+        if key == "point":
+            return self.point
+        if key == "description_error":
+            return self.description_error
+        v = dict(self.condition.settings)[key]
+        return 0.0 if key == "clock_hz" and v is None else v
+
+
+@dataclass(frozen=True)
 class SweepSpec:
     """A validated spec (:func:`parse_spec`); ``engine`` is the parameter dictionary
-    (SI units, :meth:`EngineParameters.to_dict`) as canonical JSON text."""
+    (SI units, :meth:`EngineParameters.to_dict`) as canonical JSON text.
+
+    ``cases`` (of a study): (point name, condition name, description error) triples,
+    each computed once; None: every point x condition x description error."""
 
     engine_name: str
     engine: str
@@ -141,13 +238,18 @@ class SweepSpec:
     methods: tuple[str, ...]
     nominal_factors: tuple[float, ...]
     seeds: tuple[int, ...]
+    description_errors: tuple[float, ...] = (0.0,)
+    cases: tuple[tuple[str, str, float], ...] | None = None
+    study: StudyDesign | None = None
 
 
 @dataclass(frozen=True)
 class SweepTask:
     """One plant run and everything computed from it: plain values only (picklable).
 
-    ``engine`` is canonical JSON of the engine parameters (SI units)."""
+    ``engine`` is canonical JSON of the engine parameters (SI units). ``cases``:
+    (condition name, description error) pairs of this point (a study's), or None
+    for every condition x description error."""
 
     engine_name: str
     engine: str
@@ -156,6 +258,8 @@ class SweepTask:
     methods: tuple[str, ...]
     nominal_factors: tuple[float, ...]
     seeds: tuple[int, ...]
+    description_errors: tuple[float, ...] = (0.0,)
+    cases: tuple[tuple[str, float], ...] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -164,10 +268,17 @@ class SweepTask:
                            for c in self.conditions]
         return d
 
+    def case_list(self) -> list[tuple[ConditionSpec, float]]:
+        """(condition, description error) of every case, grouped by condition."""
+        if self.cases is None:
+            return [(c, e) for c in self.conditions for e in self.description_errors]
+        by_name = {c.name: c for c in self.conditions}
+        return [(by_name[n], e) for n, e in self.cases]
+
     @property
     def n_points(self) -> int:
         """Rows of the table this task gives (points x methods)."""
-        return (len(self.conditions) * len(self.seeds) * len(self.nominal_factors)
+        return (len(self.case_list()) * len(self.seeds) * len(self.nominal_factors)
                 * len(self.methods))
 
 
@@ -200,14 +311,14 @@ def _unknown(where: str, d: dict, known: Iterable[str]) -> None:
         raise SpecError(f"{where}{extra[0]}: unknown key; allowed: {', '.join(sorted(known))}")
 
 
-def _condition(k: int, d: Any) -> ConditionSpec:
+def _condition(k: int | str, d: Any, *, named: bool = True) -> ConditionSpec:
     from crank_slider.acquisition import AcquisitionError, AcquisitionSettings
 
-    where = f"conditions[{k}]"
+    where = f"conditions[{k}]" if isinstance(k, int) else k
     if not isinstance(d, dict):
         raise _fail(where, "a table", d)
     names = [f.name for f in fields(AcquisitionSettings) if f.name != "seed"]
-    _unknown(where + ".", d, ["name", "base", *names])
+    _unknown(where + ".", d, ["name", "base", *names] if named else ["base", *names])
     base = d.get("base", "default")
     if base not in BASES:
         raise _fail(f"{where}.base", f"one of {', '.join(BASES)}", base)
@@ -233,6 +344,145 @@ def _condition(k: int, d: Any) -> ConditionSpec:
     if not isinstance(name, str) or not name:
         raise _fail(f"{where}.name", "a non-empty string", name)
     return ConditionSpec(name, tuple(sorted(settings.items())))
+
+
+def _fmt(v: Any) -> str:
+    """A setting's value in a condition name: numbers by repr of float (``1e-05``,
+    ``0.1``, ``80000000.0``), integers and strings as they are."""
+    if isinstance(v, bool) or v is None:
+        return str(v)
+    if isinstance(v, numbers.Integral):
+        return str(v)
+    if isinstance(v, numbers.Real):
+        return repr(float(v))
+    return str(v)
+
+
+def condition_name(settings: tuple[tuple[str, Any], ...],
+                   base: tuple[tuple[str, Any], ...]) -> str:
+    """A study condition's name: its settings that differ from the base's, as
+    ``key=value`` joined by ``", "`` in :data:`SETTING_COLUMNS` order (``clock_hz``
+    0.0 for exact times), or ``"base"`` if none differ."""
+    a, b = dict(settings), dict(base)
+    diff = []
+    for k in SETTING_COLUMNS:
+        if a.get(k) != b.get(k):
+            v = a.get(k)
+            diff.append(f"{k}={_fmt(0.0 if k == 'clock_hz' and v is None else v)}")
+    for k in sorted(set(a) - set(SETTING_COLUMNS)):  # channels
+        if a.get(k) != b.get(k):
+            diff.append(f"{k}={_fmt(a.get(k))}")
+    return ", ".join(diff) if diff else "base"
+
+
+def _values(key: str, v: Any) -> tuple[Any, ...]:
+    vals = _list(key, v)
+    for x in vals:
+        if isinstance(x, (list, dict)):
+            raise _fail(key, "a list of plain values", v)
+    if len({json.dumps(x) for x in vals}) != len(vals):
+        raise _fail(key, "no value twice", vals)
+    return tuple(vals)
+
+
+def _study(doc: Any, points: tuple[PointSpec, ...]
+           ) -> tuple[StudyDesign, tuple[ConditionSpec, ...], tuple[tuple[str, str, float], ...]]:
+    """Validate ``[study]`` and expand it: the design, its distinct conditions and its
+    cases (point name, condition name, description error), each once, in the order
+    base, vary (key by key), factorials (cell by cell)."""
+    import itertools
+
+    if not isinstance(doc, dict):
+        raise _fail("study", "a table", doc)
+    _unknown("study.", doc, ["point", "description_error", "condition", "vary", "factorial"])
+    names = [p.name for p in points]
+    point = doc.get("point", names[0])
+    if point not in names:
+        raise _fail("study.point", f"a [[points]] name ({', '.join(names)})", point)
+    e0 = _real("study.description_error", doc.get("description_error", 0.0), -0.5, 0.5,
+               "(fraction the description is low)")
+    cdoc = doc.get("condition", {})
+    base_cond = _condition("study.condition", cdoc, named=False)
+    base_cond = ConditionSpec("base", base_cond.settings)
+    if not isinstance(cdoc, dict):  # pragma: no cover - _condition refused it
+        cdoc = {}
+
+    def check_key(where: str, key: str) -> None:
+        if key not in STUDY_KEYS:
+            raise SpecError(f"{where}{key}: unknown key; allowed: {', '.join(STUDY_KEYS)}")
+
+    def check_values(where: str, key: str, vals: tuple[Any, ...]) -> tuple[Any, ...]:
+        if key == "point":
+            for v in vals:
+                if v not in names:
+                    raise _fail(where, f"[[points]] names ({', '.join(names)})", v)
+        elif key == "description_error":
+            vals = tuple(_real(where, v, -0.5, 0.5, "(fraction the description is low)")
+                         for v in vals)
+        return vals
+
+    vdoc = doc.get("vary", {})
+    if not isinstance(vdoc, dict):
+        raise _fail("study.vary", "a table of key = [values]", vdoc)
+    vary = []
+    for key, v in vdoc.items():
+        check_key("study.vary.", key)
+        vary.append((key, check_values(f"study.vary.{key}", key,
+                                       _values(f"study.vary.{key}", v))))
+    fdocs = doc.get("factorial", [])
+    if not isinstance(fdocs, list):
+        raise _fail("study.factorial", "an array of tables ([[study.factorial]])", fdocs)
+    factorials = []
+    for j, fd in enumerate(fdocs):
+        where = f"study.factorial[{j}]"
+        if not isinstance(fd, dict):
+            raise _fail(where, "a table", fd)
+        fname = fd.get("name", f"factorial {j}")
+        if not isinstance(fname, str) or not fname:
+            raise _fail(f"{where}.name", "a non-empty string", fname)
+        axes = []
+        for key, v in fd.items():
+            if key == "name":
+                continue
+            check_key(where + ".", key)
+            axes.append((key, check_values(f"{where}.{key}", key,
+                                           _values(f"{where}.{key}", v))))
+        if len(axes) < 2:
+            raise _fail(where, "two or more keys, each a list of values",
+                        [k for k, _ in axes])
+        factorials.append((fname, tuple(axes)))
+    fnames = [f for f, _ in factorials]
+    if len(set(fnames)) != len(fnames):
+        raise _fail("study.factorial.name", "distinct names", fnames)
+
+    # the cases: overrides of the base, each validated as a condition
+    overrides: list[tuple[str, dict[str, Any]]] = [("study", {})]
+    for key, vals in vary:
+        overrides += [(f"study.vary.{key}", {key: v}) for v in vals]
+    for j, (_, axes) in enumerate(factorials):
+        keys = [k for k, _ in axes]
+        for combo in itertools.product(*(vals for _, vals in axes)):
+            overrides.append((f"study.factorial[{j}]", dict(zip(keys, combo, strict=True))))
+    conds: dict[str, ConditionSpec] = {"base": base_cond}
+    cases: dict[tuple[str, str, float], None] = {}
+    for where, ov in overrides:
+        pt = ov.pop("point", point)
+        e = float(ov.pop("description_error", e0))
+        if ov:
+            c = _condition(where, {**cdoc, **ov}, named=False)
+            name = condition_name(c.settings, base_cond.settings)
+            c = ConditionSpec(name, c.settings)
+        else:
+            c = base_cond
+        conds.setdefault(c.name, c)
+        cases.setdefault((pt, c.name, e), None)
+    used = {pt for pt, _, _ in cases}
+    for k, p in enumerate(points):
+        if p.name not in used:
+            raise SpecError(f"points[{k}]: {p.name!r} is not used by [study] (make it "
+                            "study.point, or a value of a study point key)")
+    design = StudyDesign(point, base_cond, e0, tuple(vary), tuple(factorials))
+    return design, tuple(conds.values()), tuple(cases)
 
 
 def _point(k: int, d: Any) -> PointSpec:
@@ -261,8 +511,8 @@ def parse_spec(doc: dict[str, Any], *, base_dir: str | os.PathLike[str] = ".") -
     from crank_slider import EngineParameters
     from observer.pipeline import METHODS
 
-    _unknown("", doc, ["engine", "methods", "nominal_factors", "seeds", "points",
-                       "conditions"])
+    _unknown("", doc, ["engine", "methods", "nominal_factors", "description_errors", "seeds",
+                       "points", "conditions", "study"])
     engine = doc.get("engine")
     if engine is None:
         params, engine_name = EngineParameters.default(), "default"
@@ -287,15 +537,30 @@ def parse_spec(doc: dict[str, Any], *, base_dir: str | os.PathLike[str] = ".") -
         if len(set(vals)) != len(vals):
             raise _fail(key, "no value twice", list(vals))
     points = tuple(_point(k, d) for k, d in enumerate(_list("points", doc.get("points"))))
+    names = [x.name for x in points]
+    dup = {n for n in names if names.count(n) > 1}
+    if dup:
+        raise _fail("points.name", "distinct names", sorted(dup)[0])
+    engine_json = json.dumps(params.to_dict(), sort_keys=True)
+    if "study" in doc:
+        for key in ("conditions", "description_errors"):
+            if key in doc:
+                raise SpecError(f"{key}: not with [study] (its cases come from study.condition,"
+                                " study.vary and study.factorial)")
+        design, conds, cases = _study(doc["study"], points)
+        return SweepSpec(engine_name, engine_json, points, conds, tuple(methods), nfs, seeds,
+                         (design.description_error,), cases, design)
+    des = tuple(_real("description_errors", v, -0.5, 0.5, "(fraction the description is low)")
+                for v in _list("description_errors", doc.get("description_errors", [0.0])))
+    if len(set(des)) != len(des):
+        raise _fail("description_errors", "no value twice", list(des))
     conds = tuple(_condition(k, d)
                   for k, d in enumerate(_list("conditions", doc.get("conditions"))))
-    for key, items in (("points", points), ("conditions", conds)):
-        names = [x.name for x in items]
-        dup = {n for n in names if names.count(n) > 1}
-        if dup:
-            raise _fail(f"{key}.name", "distinct names", sorted(dup)[0])
-    return SweepSpec(engine_name, json.dumps(params.to_dict(), sort_keys=True), points,
-                     conds, tuple(methods), nfs, seeds)
+    names = [x.name for x in conds]
+    dup = {n for n in names if names.count(n) > 1}
+    if dup:
+        raise _fail("conditions.name", "distinct names", sorted(dup)[0])
+    return SweepSpec(engine_name, engine_json, points, conds, tuple(methods), nfs, seeds, des)
 
 
 def load_spec(path: str | os.PathLike[str]) -> SweepSpec:
@@ -311,9 +576,23 @@ def load_spec(path: str | os.PathLike[str]) -> SweepSpec:
 
 
 def expand(spec: SweepSpec) -> list[SweepTask]:
-    """One :class:`SweepTask` per operating point (one plant run each)."""
-    return [SweepTask(spec.engine_name, spec.engine, pt, spec.conditions, spec.methods,
-                      spec.nominal_factors, spec.seeds) for pt in spec.points]
+    """One :class:`SweepTask` per operating point (one plant run each); a study's
+    point gets its own cases and the conditions they use."""
+    if spec.cases is None:
+        return [SweepTask(spec.engine_name, spec.engine, pt, spec.conditions, spec.methods,
+                          spec.nominal_factors, spec.seeds, spec.description_errors)
+                for pt in spec.points]
+    tasks = []
+    for pt in spec.points:
+        mine = [(c, e) for p, c, e in spec.cases if p == pt.name]
+        # grouped by condition: one acquisition per condition and seed
+        order = list(dict.fromkeys(c for c, _ in mine))
+        mine.sort(key=lambda ce: order.index(ce[0]))
+        conds = tuple(c for c in spec.conditions if c.name in order)
+        tasks.append(SweepTask(spec.engine_name, spec.engine, pt, conds, spec.methods,
+                               spec.nominal_factors, spec.seeds,
+                               tuple(dict.fromkeys(e for _, e in mine)), tuple(mine)))
+    return tasks
 
 
 def task_key(task: SweepTask) -> str:
@@ -352,6 +631,10 @@ def _compute(task: SweepTask, key: str) -> list[dict[str, Any]]:
     from .pipeline import EstimationError, estimate
 
     params = EngineParameters.from_dict(json.loads(task.engine), source=task.engine_name)
+    # what every method is given: the description 1 - e times the true engine (module
+    # docstring); the score uses the true engine
+    described = {e: params if e == 0.0 else params.scaled(1.0 - e)
+                 for e in dict.fromkeys(e for _, e in task.case_list())}
     pt = task.point
     plant = CrankSlider(params, elastic=(pt.plant == "elastic"))
     # the dense run must reach past the coarsest condition's last row
@@ -366,40 +649,55 @@ def _compute(task: SweepTask, key: str) -> list[dict[str, Any]]:
         # the task is stored like any other (a resume does not retry it)
         err = "plant run failed: " + " ".join(str(exc).split())
         return [{k: r[k] for k in COLUMNS} for r in (
-                {**base, "condition": c.name, "seed": seed, "nominal_factor": nf, "method": m,
+                {**base, **_setting_values(c), "condition": c.name, "seed": seed,
+                 "nominal_factor": nf, "description_error": e, "method": m,
                  "eps_fe": math.nan, "eps_fc": math.nan, "fmep": math.nan,
                  "fmep_T_fa": math.nan, "wall_s": math.nan, "diverged": False, "error": err}
-                for c in task.conditions for seed in task.seeds
+                for c, e in task.case_list() for seed in task.seeds
                 for nf in task.nominal_factors for m in task.methods)]
     rows = []
-    for cond in task.conditions:
+    cases = task.case_list()
+    for cond in dict.fromkeys(c for c, _ in cases):
+        settings = _setting_values(cond)
         for seed in task.seeds:
             rec, truth = acquire(sim, cond.acquisition(seed), gas="default", load=pt.load,
                                  cycles=pt.cycles, plant=plant,
                                  source=f"{pt.name}, {cond.name}, seed {seed}")
-            for nf in task.nominal_factors:
-                results: dict[str, dict[str, Any]] = {}
-                for m in ["raw"] + [x for x in task.methods if x != "raw"]:
-                    t0 = time.perf_counter()
-                    try:
-                        res = estimate(rec, params, method=m, nominal_factor=nf,
-                                       on_divergence="warn")
-                        c = compare(res, truth, params)
-                    except (EstimationError, ValueError) as exc:  # a failed method is a row
-                        results[m] = {"error": " ".join(str(exc).split()),
-                                      "wall_s": time.perf_counter() - t0}
-                        continue
-                    results[m] = {"eps_fe": float(c["eps_fe"]), "fmep": float(res.fmep_mean),
-                                  "fmep_T_fa": float(np.mean(c["fmep_T_fa"])),
-                                  "wall_s": time.perf_counter() - t0,
-                                  "diverged": bool(res.diagnostics["diverged"])}
-                eps_fc = results["raw"].get("eps_fe", math.nan)
-                for m in task.methods:
-                    r = {"eps_fe": math.nan, "fmep": math.nan, "fmep_T_fa": math.nan,
-                         "diverged": False, "error": "", **results[m]}
-                    rows.append({**base, "condition": cond.name, "seed": seed,
-                                 "nominal_factor": nf, "method": m, "eps_fc": eps_fc, **r})
+            for e in (e for c, e in cases if c == cond):
+                for nf in task.nominal_factors:
+                    results: dict[str, dict[str, Any]] = {}
+                    for m in ["raw"] + [x for x in task.methods if x != "raw"]:
+                        t0 = time.perf_counter()
+                        try:
+                            res = estimate(rec, described[e], method=m, nominal_factor=nf,
+                                           on_divergence="warn")
+                            c = compare(res, truth, params)
+                        except (EstimationError, ValueError) as exc:  # a failed method: a row
+                            results[m] = {"error": " ".join(str(exc).split()),
+                                          "wall_s": time.perf_counter() - t0}
+                            continue
+                        results[m] = {"eps_fe": float(c["eps_fe"]),
+                                      "fmep": float(res.fmep_mean),
+                                      "fmep_T_fa": float(np.mean(c["fmep_T_fa"])),
+                                      "wall_s": time.perf_counter() - t0,
+                                      "diverged": bool(res.diagnostics["diverged"])}
+                    eps_fc = results["raw"].get("eps_fe", math.nan)
+                    for m in task.methods:
+                        r = {"eps_fe": math.nan, "fmep": math.nan, "fmep_T_fa": math.nan,
+                             "diverged": False, "error": "", **results[m]}
+                        rows.append({**base, **settings, "condition": cond.name, "seed": seed,
+                                     "nominal_factor": nf, "description_error": e, "method": m,
+                                     "eps_fc": eps_fc, **r})
     return [{c: row[c] for c in COLUMNS} for row in rows]
+
+
+def _setting_values(cond: ConditionSpec) -> dict[str, Any]:
+    """The condition's settings as table columns (``clock_hz`` 0.0 for exact times)."""
+    d = dict(cond.settings)
+    out = {k: d[k] for k in SETTING_COLUMNS}
+    if out["clock_hz"] is None:
+        out["clock_hz"] = 0.0
+    return out
 
 
 def noop_task(x: Any) -> Any:

@@ -16,6 +16,11 @@ only. ``--force`` discards a previous crank-slider folder whole (stored tasks
 too) and starts afresh. A folder that is not a crank-slider output folder is
 refused either way. SIGINT/SIGTERM stop the sweep with status 130/143; the
 tasks stored so far stay, and the same command resumes.
+
+A study (a spec with a ``[study]`` table) ends with its report in
+``DIR/report/`` (:mod:`observer.study_report`: ``summary.md``, figures of
+eps_fe against each condition, the error budget and the ranking); the same
+command on a finished folder computes nothing and writes the report again.
 """
 
 from __future__ import annotations
@@ -108,7 +113,14 @@ def run(args) -> int:
               f"{n} of {len(tasks)} tasks stored in {out}/tasks; the same command resumes",
               file=sys.stderr)
         return 128 + exc.signum
+    extra = ""
+    if spec.study is not None:
+        from observer.study_report import write_report
+
+        stage(args, "writing the study's report")
+        write_report(df, spec, out / "report")
+        extra = ", report/summary.md and figures"
     write_settings(out / "settings.toml", params, NAME, settings,
                    {"success": True, "rows": len(df)})
-    print(f"wrote {out}/ (sweep.parquet, sweep.csv, settings.toml; {len(df)} rows)")
+    print(f"wrote {out}/ (sweep.parquet, sweep.csv, settings.toml{extra}; {len(df)} rows)")
     return 0
