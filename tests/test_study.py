@@ -263,3 +263,42 @@ def test_description_error_reaches_every_method(monkeypatch):
     assert est[2][1].piston_mass == pytest.approx(0.8 * true.piston_mass, rel=1e-15)
     assert all(s[1] == true for s in seen if s[0] == "cmp")
     assert [r["description_error"] for r in rows] == [0.0, 0.0, 0.2, 0.2]
+
+
+@pytest.mark.slow  # a Dask worker's start and the engine's tables: 40 s idle, 4 min loaded
+def test_cli_study_sweep_writes_the_report_from_the_real_table(tmp_path, monkeypatch):
+    """A tiny rigid study through ``crank-slider sweep`` (one worker): the report's budget
+    is the difference of the real table's eps_fe, and a second run computes nothing."""
+    from observer.cli import main
+
+    spec = tmp_path / "study.toml"
+    spec.write_text('methods = ["raw", "modal"]\nnominal_factors = [1.0]\nseeds = [0]\n'
+                    '[[points]]\nname = "a"\nrpm = 1432.0\nload = 31.0\ncycles = 1\n'
+                    'plant = "rigid"\n[study]\n[study.condition]\nbase = "ideal"\n'
+                    'row_deg = 1.0\n[study.vary]\npressure_offset_bar = [0.1]\n'
+                    'pressure_phase_deg = [0.5]\n')
+    out = tmp_path / "out"
+    log = tmp_path / "computed.log"
+    monkeypatch.setenv(sweep.LOG_ENV, str(log))
+    assert main(["sweep", str(spec), "--out", str(out), "--workers", "1", "--quiet"]) == 0
+    assert len(log.read_text().splitlines()) == 1  # one point: one task
+    df = pd.read_parquet(out / "sweep.parquet")
+    assert len(df) == 3 * 2 and (df["error"] == "").all(), df["error"].tolist()
+    assert set(df["condition"]) == {"base", "pressure_offset_bar=0.1",
+                                    "pressure_phase_deg=0.5"}
+    assert set(df["pressure_offset_bar"]) == {0.0, 0.1} and (df["clock_hz"] == 0.0).all()
+    budget = pd.read_csv(out / "report" / "budget.csv", index_col="case")
+    for m in ("raw", "modal"):
+        e = df[df["method"] == m].set_index("condition")["eps_fe"]
+        assert budget.loc["base", m] == pytest.approx(e["base"], abs=1e-12)
+        assert budget.loc["pressure_offset_bar=0.1", m] == pytest.approx(
+            e["pressure_offset_bar=0.1"] - e["base"], abs=1e-12)
+        # a 0.1 bar offset on the pressure (0.2 % of the cycle's ~60 bar peak) adds a
+        # P-omega torque error: the budget entry must be positive, and it is not noise
+        # (noise-free exact edges: the base and the offset case share every sample time)
+        assert budget.loc["pressure_offset_bar=0.1", m] > 0
+    assert (out / "report" / "figures" / "oat_pressure_offset_bar.png").is_file()
+    (out / "report" / "summary.md").unlink()
+    assert main(["sweep", str(spec), "--out", str(out), "--workers", "1", "--quiet"]) == 0
+    assert len(log.read_text().splitlines()) == 1  # the resume computed nothing ...
+    assert (out / "report" / "summary.md").is_file()  # ... and wrote the report again
