@@ -68,6 +68,7 @@ import numpy as np
 from scipy.interpolate import CubicHermiteSpline, CubicSpline
 
 from .errors import ParameterError
+from .load import LoadModel, describe_load
 from .records import PA_PER_BAR, BenchRecord, TruthRecord
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -316,10 +317,41 @@ def _gas_model(plant, gas):
     return gas
 
 
-def _load_at(load, t: np.ndarray) -> np.ndarray:
+def _load_at(load, t: np.ndarray, motion=None) -> np.ndarray:
+    """The load torque (N m) at times ``t``; a LoadModel also reads the rigid
+    crank angle and speed, ``motion(t) -> (theta, theta_dot)``."""
+    if isinstance(load, LoadModel):
+        theta, theta_dot = motion(t)
+        return np.array([load.torque(float(a), float(b), float(c))
+                         for a, b, c in zip(t, theta, theta_dot, strict=True)])
     if callable(load):
         return np.array([float(load(float(x))) for x in t])
     return np.full(t.shape, float(load))
+
+
+def _rigid_motion(plant, sim):
+    """(theta(t), theta_dot(t)) of the run's rigid crank motion (rad, rad/s) by
+    cubic Hermite interpolation of its dense states (the acquisition's own
+    accuracy, see the module docstring)."""
+    idx, w = plant.crank_projection()
+    t_d = np.asarray(sim.t, dtype=float)
+    th = np.asarray(sim.q, dtype=float)[:, idx] @ w
+    thd = np.asarray(sim.v, dtype=float)[:, idx] @ w
+    pos = CubicHermiteSpline(t_d, th, thd)
+    vel = CubicSpline(t_d, thd)
+
+    def motion(t):
+        return pos(t), vel(t)
+
+    return motion
+
+
+def _started(load, plant, sim):
+    """A LoadModel as ``simulate`` started it on this run (at its first sample)."""
+    if not isinstance(load, LoadModel):
+        return load
+    idx, w = plant.crank_projection()
+    return load.started(float(sim.t[0]), float(np.asarray(sim.q, dtype=float)[0, idx] @ w))
 
 
 def acquire(sim: SimulationResult, settings: AcquisitionSettings, *, gas,
@@ -343,7 +375,11 @@ def acquire(sim: SimulationResult, settings: AcquisitionSettings, *, gas,
     gas, load : as given to ``simulate`` for this run
         Gas model (absolute pressure in Pa of the throw angle in rad, or
         "default", "motored", None) and load (N m, positive resisting; a
-        constant or a function of time in s).
+        constant, a function of time in s, or a
+        :class:`~crank_slider.load.LoadModel`, which reads the run's rigid
+        crank motion: the record's ``T_load`` is then the torque the
+        dynamometer applies. A LoadModel not yet started is started as
+        ``simulate`` starts it, at the run's first sample).
     cycles : int, optional
         Engine cycles to record; default: all complete ones in the run.
     plant : CrankSlider, optional
@@ -378,6 +414,8 @@ def acquire(sim: SimulationResult, settings: AcquisitionSettings, *, gas,
     if friction is None:
         friction = bool(sim.meta.get("friction", True))
     dense = _sensor_streams(plant, sim)
+    load = _started(load, plant, sim)
+    motion = _rigid_motion(plant, sim) if isinstance(load, LoadModel) else None
     t_d = np.asarray(sim.t, dtype=float)
     y1_d = dense["y1"]
     if t_d.size < 4:
@@ -454,7 +492,7 @@ def acquire(sim: SimulationResult, settings: AcquisitionSettings, *, gas,
     throw = spl["throw_angle"](t_edge)
     p_true_sampled = np.asarray(gas_model(throw - s.pressure_phase_deg * DEG), dtype=float)
     p_cyl = p_true_sampled + s.pressure_offset_bar * PA_PER_BAR + npr
-    t_load = _load_at(load, t_edge) + s.load_ripple * np.sin(
+    t_load = _load_at(load, t_edge, motion) + s.load_ripple * np.sin(
         s.load_ripple_order * spl["y1"](t_edge))
     opt = {"y2": y2, "y3": y3, "t_load": t_load}
     bench = BenchRecord(t_rec, y1, p_cyl, **{c: opt[c] for c in s.channels}, source=source)
@@ -464,7 +502,7 @@ def acquire(sim: SimulationResult, settings: AcquisitionSettings, *, gas,
     truth = _truth(plant, sim, t_d, t_rec, gas, load, friction)
     truth = TruthRecord(
         t_rec, truth["theta"], truth["theta_dot"], truth["theta_ddot"], truth["T_f"],
-        truth["p_gas"] + plant.params.crankcase_pressure, _load_at(load, t_rec),
+        truth["p_gas"] + plant.params.crankcase_pressure, _load_at(load, t_rec, motion),
         q=np.column_stack([truth[f"q{i}"] for i in (1, 2, 3)]) if "q3" in truth else None,
         extra={"t_edge": t_edge, "y1_line": line, "y1": truth["y1"], "y2": truth["y2"],
                "y3": truth["y3"], "y1_dot": truth["y1_dot"]},
@@ -544,9 +582,12 @@ def simulate_bench(params: EngineParameters, *, rpm: float, load, cycles: int,
     rpm : float
         Initial crank speed in rpm [50, 10000] (the engine then runs freely
         under the gas and load torques).
-    load : float or callable
-        Load torque in N m, positive resisting (|load| < 1e4), or a function of
-        time in s.
+    load : float, callable or LoadModel
+        Load torque in N m, positive resisting (|load| < 1e4), a function of
+        time in s, or a :class:`~crank_slider.load.LoadModel` (e.g.
+        ``Dynamometer(omega_set, t0_load)`` to hold the speed; it is started
+        at the run's start, ``lead_deg`` before the record, and the
+        record's ``T_load`` is the torque it applies).
     cycles : int
         Complete 720-deg engine cycles in the record [1, 1000].
     settings : AcquisitionSettings
@@ -576,7 +617,7 @@ def simulate_bench(params: EngineParameters, *, rpm: float, load, cycles: int,
     from .simulate import simulate
 
     rpm = _check_speed(rpm)
-    if not callable(load):
+    if not callable(load) and not isinstance(load, LoadModel):
         _number("load", load, -1e4, 1e4)
     if isinstance(cycles, bool) or not isinstance(cycles, numbers.Integral) or not (
             1 <= cycles <= 1000):
@@ -587,6 +628,9 @@ def simulate_bench(params: EngineParameters, *, rpm: float, load, cycles: int,
         raise AcquisitionError("settings must be an AcquisitionSettings")
     plant = plant if plant is not None else CrankSlider(params)
     omega = rpm * RPM
+    # one start for the whole run (the pieces below restart simulate)
+    load = load.started(0.0, -lead) if isinstance(load, LoadModel) else load
+    load_text = _load_text(load)
     # y1 must pass the last row, the flywheel its last edge: 3 deg of margin
     goal = cycles * CYCLE_RAD + settings.row_deg * DEG + 3.0 * DEG
     dt = dense / omega
@@ -603,7 +647,7 @@ def simulate_bench(params: EngineParameters, *, rpm: float, load, cycles: int,
                        gas=gas, load=load, t_eval=t_eval, outputs="sensors",
                        progress=progress, state0=state)
         if not res.success:
-            hint = (f" before {cycles} cycle(s): lower the load ({load!r} N m) or raise rpm"
+            hint = (f" before {cycles} cycle(s): lower the load ({load_text}) or raise rpm"
                     if getattr(res, "status", None) == -2 else "")
             raise AcquisitionError(f"simulation failed: {res.message}{hint}")
         pieces.append(res)
@@ -614,12 +658,12 @@ def simulate_bench(params: EngineParameters, *, rpm: float, load, cycles: int,
             break
         if omega < 50 * RPM:
             raise AcquisitionError(f"the engine slowed below 50 rpm (to {omega / RPM:.0f} rpm) "
-                                   f"before {cycles} cycle(s): lower the load ({load!r} N m) "
+                                   f"before {cycles} cycle(s): lower the load ({load_text}) "
                                    "or raise rpm")
         state = (res.q[-1], res.v[-1])
     sim = pieces[0] if len(pieces) == 1 else _concatenate(pieces)
     bench, truth = acquire(sim, settings, gas=gas, load=load, cycles=cycles, plant=plant,
-                           source=f"simulated bench, {rpm:g} rpm, load {load!r} N m")
+                           source=f"simulated bench, {rpm:g} rpm, load {load_text}")
     return bench, truth, sim
 
 
@@ -634,10 +678,21 @@ def bench_settings(params: EngineParameters, settings: AcquisitionSettings, *, r
     (:meth:`AcquisitionSettings.to_dict`; ``clock_hz`` left out when None);
     the engine parameters (:meth:`EngineParameters.to_dict`, SI units).
     """
-    run = {"rpm": float(rpm), "load_N_m": "function of time" if callable(load) else float(load),
+    if isinstance(load, LoadModel):
+        load_value = describe_load(load)
+    else:
+        load_value = "function of time" if callable(load) else float(load)
+    run = {"rpm": float(rpm), "load_N_m": load_value,
            "cycles": int(cycles), "gas": gas if isinstance(gas, str) or gas is None
            else type(gas).__name__, "seed": settings.seed, **more}
     return {"run": run, "acquisition": settings.to_dict(), "engine": params.to_dict()}
+
+
+def _load_text(load) -> str:
+    if isinstance(load, LoadModel):
+        d = load.describe()
+        return ", ".join(f"{k} {v}" for k, v in d.items())
+    return f"{load!r} N m"
 
 
 def _concatenate(pieces: list[SimulationResult]) -> SimulationResult:

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from . import _pin as P
+from .load import LoadModel, load_torque
 from .plant import FRICTION_TERMS, AssemblyError
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -52,16 +53,18 @@ class Forcing:
         (rad); None: no gas force.
     crankcase_pressure : float
         Pa; the piston sees ``gas(theta) - crankcase_pressure``.
-    load : float or callable
+    load : float, callable or LoadModel
         Load torque at the flywheel in N m, positive resisting rotation: a
-        constant or a function of time t (s).
+        constant, a function of time t (s), or a
+        :class:`~crank_slider.load.LoadModel` (a function of time and of the
+        rigid crank angle and speed, e.g. a dynamometer).
     friction : bool
         Apply the Table 1 friction model.
     """
 
     gas: Callable[[float], float] | None
     crankcase_pressure: float
-    load: float | Callable[[float], float] = 0.0
+    load: float | Callable[[float], float] | LoadModel = 0.0
     friction: bool = True
 
     def pressure(self, theta_throw: float) -> float:
@@ -70,9 +73,10 @@ class Forcing:
             return 0.0
         return float(self.gas(theta_throw)) - self.crankcase_pressure
 
-    def load_torque(self, t: float) -> float:
-        """Load torque in N m at time ``t`` (s)."""
-        return float(self.load(t)) if callable(self.load) else float(self.load)
+    def load_torque(self, t: float, theta: float = 0.0, theta_dot: float = 0.0) -> float:
+        """Load torque in N m at time ``t`` (s), rigid crank angle ``theta`` (rad)
+        and speed ``theta_dot`` (rad/s) (only a LoadModel reads the state)."""
+        return load_torque(self.load, t, theta, theta_dot)
 
 
 JacobianKind = Literal["modal", "finite-difference"]
@@ -151,7 +155,8 @@ class PlantODE:
         kin = plant.station_kinematics(q)
         f = self.forcing
         p_gas = f.pressure(float(kin.angles[-1])) if f.gas is not None else 0.0
-        t_load = f.load_torque(t)
+        t_load = f.load_torque(t, float(self._crank_w @ q[self._crank_idx]),
+                               float(self._crank_w @ v[self._crank_idx]))
         tau, power, fric = plant.applied_forces(q, v, p_gas, t_load, friction=f.friction,
                                                 kinematics=kin)
         a = P.constraint_dynamics(plant.model, plant.data, q, v, tau, plant.constraint_models,

@@ -45,6 +45,7 @@ from .dynamics import (
     initial_deflection,
 )
 from .integrators import Integrator, as_integrator
+from .load import LoadModel, describe_load
 from .plant import FRICTION_TERMS
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -53,7 +54,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["simulate", "evaluate_signals", "SimulationResult", "SimulationError",
            "signal_unit", "WORK_NAMES", "MIN_SPEED_FRACTION"]
 
-LoadSpec = float | Callable[[float], float]
+LoadSpec = float | Callable[[float], float] | LoadModel
 
 
 class SimulationError(ValueError):
@@ -300,9 +301,13 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
         crankcase pressure. "default": the built-in firing diesel
         (:class:`~crank_slider.gas.WiebeDieselPressure` for this engine);
         "motored": the same without combustion; None: no gas force.
-    load : float or callable
+    load : float, callable or LoadModel
         Load torque in N m at the flywheel, positive resisting rotation;
-        a constant or a function of time t (s).
+        a constant, a function of time t (s), or a
+        :class:`~crank_slider.load.LoadModel` of time and the rigid crank
+        angle and speed (:class:`~crank_slider.load.Dynamometer`,
+        :class:`~crank_slider.load.LoadStep`), started (``LoadModel.started``)
+        at ``t_span[0]`` and the initial crank angle unless already started.
     friction : bool
         Apply the Table 1 friction model (switch off for energy checks).
     t_eval : ndarray, optional
@@ -403,7 +408,16 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
         integrator = as_integrator(method, options)
     except (TypeError, ValueError) as exc:
         raise SimulationError(str(exc)) from None
-    if callable(load):
+    if isinstance(load, LoadModel):
+        if state0 is None:
+            theta_start = theta0
+        else:
+            idx, w = plant.crank_projection()
+            q_start = plant.project_position(np.asarray(state0[0], dtype=float))
+            theta_start = float(w @ q_start[idx])
+        load_fn = load.started(t0, theta_start)
+        load_desc = describe_load(load_fn)
+    elif callable(load):
         load_fn = load
         load_desc = getattr(load, "__name__", "function of time")
     else:
@@ -604,7 +618,8 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
         stats["max_solver_iterations_on_trajectory"] = int(np.max(
             signals["solver_iterations"]))
     meta = {"plant": plant.kind, "theta0": theta0, "theta_dot0": theta_dot0,
-            "load": load_desc if not callable(load) else "callable",
+            "load": "callable" if callable(load) and not isinstance(load, LoadModel)
+            else load_desc,
             "gas": type(gas_model).__name__ if gas_model is not None else None,
             "friction": friction}
     return SimulationResult(t_out, y_out[:, :nq], y_out[:, nq:nq + nv], signals, success,
@@ -687,7 +702,8 @@ def _forces(plant, t, q, v, gas_model, pcc, load_fn, load_const, friction):
     forcing = Forcing(gas_model, pcc, load_fn if load_fn is not None else load_const, friction)
     kin = plant.station_kinematics(q)
     p_gas = forcing.pressure(float(kin.angles[-1]))
-    t_load = forcing.load_torque(t)
+    idx, w = plant.crank_projection()
+    t_load = forcing.load_torque(t, float(w @ q[idx]), float(w @ v[idx]))
     tau, parts, fric = plant.generalized_forces(q, v, p_gas, t_load, friction=friction,
                                                 kinematics=kin)
     return p_gas, t_load, tau, parts, fric
@@ -705,11 +721,12 @@ def evaluate_signals(plant: CrankSlider, t: np.ndarray, q: np.ndarray, v: np.nda
     q, v : ndarray, shape (n, nq), (n, nv)
         Joint states, e.g. rows of a result's ``q`` and ``v``.
     gas, load, friction
-        As for :func:`simulate` (they must be the run's own).
+        As for :func:`simulate` (they must be the run's own; a LoadModel as
+        the run started it, :meth:`~crank_slider.load.LoadModel.started`).
     """
     gas_model = _resolve_gas(plant, gas)
-    load_fn = load if callable(load) else None
-    load_const = 0.0 if callable(load) else _check_float("load", load)
+    load_fn = load if callable(load) or isinstance(load, LoadModel) else None
+    load_const = 0.0 if load_fn is not None else _check_float("load", load)
     return _signals(plant, np.asarray(t, dtype=float), np.atleast_2d(q), np.atleast_2d(v),
                     gas_model, plant.params.crankcase_pressure, load_fn, load_const, friction)
 
@@ -742,6 +759,7 @@ def _signals(plant, t, qs, vs, gas_model, pcc, load_fn, load_const, friction) ->
     m, d = plant.model, plant.data
     area = plant.params.piston_area
     ip = plant.i_piston
+    c_idx, c_w = plant.crank_projection()
     for i in range(n):
         q, v = qs[i], vs[i]
         kin = plant.station_kinematics(q)
@@ -750,7 +768,7 @@ def _signals(plant, t, qs, vs, gas_model, pcc, load_fn, load_const, friction) ->
         res, jac = plant._closure_from_frames(jacobian=True)
         s = plant._rigid_direction_from_jacobian(jac)
         p_gas = forcing.pressure(float(kin.angles[-1]))
-        t_load = forcing.load_torque(t[i])
+        t_load = forcing.load_torque(t[i], float(c_w @ q[c_idx]), float(c_w @ v[c_idx]))
         tau, _, fric = plant.applied_forces(q, v, p_gas, t_load, friction=friction,
                                             kinematics=kin)
         a = np.array(P.constraint_dynamics(m, d, q, v, tau, plant.constraint_models,
