@@ -28,6 +28,22 @@ Methods (``METHODS``; each says which channels it needs):
 ``modal``
     P-omega on theta_m of x_m = Cbar^-1 y (eq. 15), the same finite
     differences; needs y1, y2, y3.
+``lowpass``
+    P-omega on the encoder speed low-pass filtered with zero phase in the
+    crank-angle domain (the paper's ref. 7; :mod:`observer.baselines`):
+    ``cutoff_order`` (crank-angle orders) or ``cutoff_hz``, ``filter_order``,
+    ``encoder`` ("y1" or "y2"); needs y1 (or y2).
+``taraza``
+    Taraza's method (the paper's ref. 8; :mod:`observer.baselines`): the
+    inertia-weighted mean of the two encoders from a two-inertia lumping of
+    the engine file's mass model, fitted at steady state as a trend plus the
+    cycle's harmonics up to ``max_order``; needs y1, y2. Assumes a steady
+    state (diagnostics ``speed_drift``, ``steady_state``).
+
+An engine description error reaches every method through ``params``: pass
+``params.scaled(0.8)`` (with ``nominal_factor=1.0``) and the P-omega step of
+every method and the observers' nominal model both use the scaled engine
+(:func:`estimate`).
 
 Cycles are delimited at theta = k 720 deg of the estimated angle (0 at
 gas-exchange TDC, as the record's y1); partial cycles are dropped. Per cycle:
@@ -311,6 +327,44 @@ def _method_smo_continuous(ctx: _Context, **gain_options) -> _MethodOutput:
                          xe[:, 1:n].copy(), diag, settings)
 
 
+def _method_lowpass(ctx: _Context, *, cutoff_order: float | None = None,
+                    cutoff_hz: float | None = None, filter_order: int | None = None,
+                    encoder: str = "y1") -> _MethodOutput:
+    """P-omega on a zero-phase low-pass-filtered encoder speed (the paper's ref. 7;
+    :func:`observer.baselines.lowpass_motion`): crank-angle domain, rows
+    resampled to a uniform angle when they are not; ``cutoff_order`` in
+    crank-angle orders or ``cutoff_hz`` in Hz; ``encoder`` "y1" (gear end,
+    default) or "y2" (flywheel)."""
+    from . import baselines as B
+
+    if encoder not in ("y1", "y2"):
+        raise ValueError(f"encoder must be 'y1' (gear end) or 'y2' (flywheel), got {encoder!r}")
+    if encoder not in ctx.y:
+        raise ValueError(f"lowpass with encoder={encoder!r} needs a {encoder} column; the "
+                         f"record has {', '.join(sorted(ctx.y))}")
+    th, thd, thdd, settings = B.lowpass_motion(
+        ctx.t, ctx.y[encoder], cutoff_order=cutoff_order, cutoff_hz=cutoff_hz,
+        filter_order=B.LOWPASS_FILTER_ORDER if filter_order is None else filter_order)
+    settings["encoder"] = encoder
+    return _MethodOutput(th, thd, thdd, None, {}, settings)
+
+
+def _method_taraza(ctx: _Context, *, max_order: float | None = None,
+                   trend_cycles: float | None = None) -> _MethodOutput:
+    """Taraza's two-encoder lumped-mass method at steady state (the paper's ref. 8;
+    :func:`observer.baselines.taraza_motion`): theta_r, the inertia-weighted
+    mean of y1 and y2 from the engine file's two-inertia lumping, fitted as a
+    trend plus the cycle's harmonics up to ``max_order`` crank-angle orders."""
+    from . import baselines as B
+
+    w = B.lumped_weights(_without_friction(ctx.params))
+    th, thd, thdd, settings, diag = B.taraza_motion(
+        ctx.t, ctx.y["y1"], ctx.y["y2"], w,
+        max_order=B.TARAZA_MAX_ORDER if max_order is None else max_order,
+        trend_cycles=B.TARAZA_TREND_CYCLES if trend_cycles is None else trend_cycles)
+    return _MethodOutput(th, thd, thdd, None, diag, settings)
+
+
 @dataclass(frozen=True)
 class _Method:
     function: Any
@@ -328,6 +382,10 @@ METHODS: dict[str, _Method] = {
     "raw": _Method(_method_raw, ("y1",), "P-omega on y1, finite differences (T_fc)"),
     "modal": _Method(_method_modal, ("y1", "y2", "y3"),
                      "P-omega on Cbar^-1 y, finite differences"),
+    "lowpass": _Method(_method_lowpass, ("y1",),
+                       "P-omega on a zero-phase low-pass-filtered encoder speed (ref. 7)"),
+    "taraza": _Method(_method_taraza, ("y1", "y2"),
+                      "two encoders, two-inertia model, steady-state harmonics (ref. 8)"),
 }
 
 
@@ -522,7 +580,11 @@ def estimate(record, params: EngineParameters, *, method: str = DEFAULT_METHOD,
     nominal_factor : float
         Scales the nominal model's masses, inertias, stiffnesses and damping
         (0.8: the paper's 20 %-low nominal; 1.0: the engine file as is).
-        Between 0.5 and 1.5. P-omega always uses ``params`` as given.
+        Between 0.5 and 1.5. P-omega always uses ``params`` as given: to
+        give every method (the P-omega baselines too) a wrong engine
+        description, pass a scaled engine (``params.scaled(0.8)``) with
+        ``nominal_factor=1.0``; the observers' nominal model is then the
+        scaled engine as well.
     load : float, optional
         Constant load torque in N m when the record has no T_load column.
     on_divergence : {"raise", "warn"}
