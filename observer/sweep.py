@@ -657,12 +657,22 @@ def _compute(task: SweepTask, key: str) -> list[dict[str, Any]]:
                 for nf in task.nominal_factors for m in task.methods)]
     rows = []
     cases = task.case_list()
+    # the truth depends on the rows' recorded times only (noise, pressure phasing and
+    # offset change the bench's values, not its times; compare reads no extras): it is
+    # evaluated once per distinct time grid - it costs 40 times the record itself
+    # (4.3 s against 0.1 s of CPU at 1 deg per row, 32 s at 0.1 deg, elastic plant)
+    truths: dict[bytes, Any] = {}
     for cond in dict.fromkeys(c for c, _ in cases):
         settings = _setting_values(cond)
         for seed in task.seeds:
-            rec, truth = acquire(sim, cond.acquisition(seed), gas="default", load=pt.load,
-                                 cycles=pt.cycles, plant=plant,
-                                 source=f"{pt.name}, {cond.name}, seed {seed}")
+            kw = dict(gas="default", load=pt.load, cycles=pt.cycles, plant=plant,
+                      source=f"{pt.name}, {cond.name}, seed {seed}")
+            rec, _ = acquire(sim, cond.acquisition(seed), with_truth=False, **kw)
+            grid = hashlib.sha256(np.ascontiguousarray(rec.t).tobytes()).digest()
+            truth = truths.get(grid)
+            if truth is None or not np.array_equal(truth.t, rec.t):
+                rec, truth = acquire(sim, cond.acquisition(seed), **kw)
+                truths[grid] = truth
             for e in (e for c, e in cases if c == cond):
                 for nf in task.nominal_factors:
                     results: dict[str, dict[str, Any]] = {}

@@ -243,7 +243,10 @@ def test_description_error_reaches_every_method(monkeypatch):
         diagnostics = {"diverged": False}
 
     monkeypatch.setattr(acq, "simulate_bench", lambda *a, **k: (None, None, "sim"))
-    monkeypatch.setattr(acq, "acquire", lambda *a, **k: ("rec", "truth"))
+    from types import SimpleNamespace
+
+    grid = SimpleNamespace(t=np.arange(3.0))
+    monkeypatch.setattr(acq, "acquire", lambda *a, **k: (grid, grid))
     monkeypatch.setattr(pipeline, "estimate",
                         lambda rec, params, **k: seen.append(("est", k["method"], params))
                         or Res())
@@ -302,3 +305,37 @@ def test_cli_study_sweep_writes_the_report_from_the_real_table(tmp_path, monkeyp
     assert main(["sweep", str(spec), "--out", str(out), "--workers", "1", "--quiet"]) == 0
     assert len(log.read_text().splitlines()) == 1  # the resume computed nothing ...
     assert (out / "report" / "summary.md").is_file()  # ... and wrote the report again
+
+
+def test_a_shared_time_grid_reuses_the_truth_and_gives_the_same_eps():
+    """Conditions on the same row times share one truth evaluation (observer.sweep);
+    the eps_fe of each row equals a fresh acquire -> estimate -> compare of its own."""
+    from crank_slider import CrankSlider, EngineParameters
+    from crank_slider.acquisition import acquire, simulate_bench
+    from observer.metrics import compare
+    from observer.pipeline import estimate
+
+    doc = {"methods": ["raw"], "seeds": [4], "nominal_factors": [1.0],
+           "points": [POINTS[0]],
+           "conditions": [{"name": "a", "base": "realistic", "row_deg": 1.0},
+                          # the same times: noise and pressure errors change values only
+                          {"name": "b", "base": "realistic", "row_deg": 1.0,
+                           "angle_noise_rad": 1e-5, "pressure_offset_bar": 0.1},
+                          # other times: graduation errors move the edges
+                          {"name": "c", "base": "realistic", "row_deg": 1.0,
+                           "graduation_error_rad": 2e-5}]}
+    spec = sweep.parse_spec(doc)
+    (task,) = sweep.expand(spec)
+    rows = {r["condition"]: r for r in sweep.run_task(task)}
+    params = EngineParameters.default()
+    plant = CrankSlider(params, elastic=False)
+    _, _, sim = simulate_bench(params, rpm=1432.0, load=31.0, cycles=1,
+                               settings=spec.conditions[0].acquisition(4), plant=plant)
+    for c in spec.conditions:
+        rec, truth = acquire(sim, c.acquisition(4), gas="default", load=31.0, cycles=1,
+                             plant=plant)
+        e = compare(estimate(rec, params, method="raw", nominal_factor=1.0), truth,
+                    params)["eps_fe"]
+        # the same plant run, record and arithmetic: equal to round-off (1e-12 relative)
+        assert rows[c.name]["eps_fe"] == pytest.approx(e, rel=1e-12), c.name
+    assert rows["b"]["eps_fe"] != rows["a"]["eps_fe"]  # b's errors did reach its record
