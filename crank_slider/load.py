@@ -44,7 +44,7 @@ from typing import Any
 from .errors import ParameterError
 
 __all__ = ["LoadModel", "Dynamometer", "LoadStep", "DYNO_BANDWIDTH_HZ", "DYNO_DAMPING",
-           "load_torque", "describe_load"]
+           "load_torque", "describe_load", "reciprocating_inertia", "rotating_inertia"]
 
 RPM = math.pi / 30.0
 CYCLE = 4.0 * math.pi
@@ -66,6 +66,26 @@ def _num(name: str, value, lo: float, hi: float, unit: str, *, allow_none=False)
         raise ParameterError(f"{name} must be a number from {lo:g} to {hi:g} {unit}, "
                              f"got {value!r}")
     return float(value)
+
+
+def reciprocating_inertia(params) -> float:
+    """Mean equivalent inertia of the rod and piston at the crank, kg m^2.
+
+    (m_rot + m_osc / 2) r^2 over a revolution, with m_rot the rod's share at
+    the big end (rod mass (1 - cg / L)) and m_osc the piston plus the rod's
+    small-end share (the usual two-mass split of the rod).
+    """
+    share = params.rod_cg_from_big_end / params.rod_length
+    m_rot = params.rod_mass * (1.0 - share)
+    m_osc = params.piston_mass + params.rod_mass * share
+    return (m_rot + 0.5 * m_osc) * params.crank_radius**2
+
+
+def rotating_inertia(params) -> float:
+    """The engine's mean rotating inertia at the crank, kg m^2: the crankshaft's
+    own (``params.crankshaft_inertia``) plus :func:`reciprocating_inertia`
+    (0.2565 for the default engine)."""
+    return float(params.crankshaft_inertia) + reciprocating_inertia(params)
 
 
 class LoadModel:
@@ -137,9 +157,8 @@ class Dynamometer(LoadModel):
         Parameters
         ----------
         inertia : float
-            The engine's rotating inertia J at the crank, kg m^2 (0 .. 100),
-            e.g. ``observer.baselines.lumped_inertias(params)["total"]`` or
-            ``params.crankshaft_inertia`` (without the rod's share).
+            The engine's rotating inertia J at the crank, kg m^2 (1e-6 .. 100),
+            e.g. :func:`rotating_inertia` of the engine's parameters.
         rpm : float
             Set speed, rpm, 50 .. 10,000.
         load : float

@@ -226,9 +226,8 @@ def lumped_inertias(params) -> dict[str, float]:
     polar inertia about the shaft axis K split between the gear station and
     the flywheel station by the lever rule on the axial position of its
     centre of mass; the rod and piston add their mean equivalent inertia
-    (m_rot + m_osc / 2) r^2 at the crank pin, with m_rot the rod's share at
-    the big end (rod mass (1 - cg / L)) and m_osc the piston and the rod's
-    small-end share.
+    (:func:`crank_slider.load.reciprocating_inertia`, (m_rot + m_osc / 2) r^2)
+    at the crank pin.
 
     Returns
     -------
@@ -236,6 +235,7 @@ def lumped_inertias(params) -> dict[str, float]:
         ``gear``, ``flywheel`` (kg m^2) and their sum ``total``.
     """
     from crank_slider.geometry import crank_layout
+    from crank_slider.load import reciprocating_inertia
 
     lay = crank_layout(params)
     z_g = float(lay.nodes["gear"][2])
@@ -248,10 +248,7 @@ def lumped_inertias(params) -> dict[str, float]:
         s = (float(mp.com[2]) - z_g) / (z_f - z_g)
         j_g += (1.0 - s) * j
         j_f += s * j
-    share = params.rod_cg_from_big_end / params.rod_length
-    m_rot = params.rod_mass * (1.0 - share)
-    m_osc = params.piston_mass + params.rod_mass * share
-    j_rs = (m_rot + 0.5 * m_osc) * params.crank_radius**2
+    j_rs = reciprocating_inertia(params)
     z_pin = 0.5 * (float(lay.nodes["web1_tip"][2]) + float(lay.nodes["web2_tip"][2]))
     s = (z_pin - z_g) / (z_f - z_g)
     j_g += (1.0 - s) * j_rs

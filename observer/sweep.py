@@ -20,9 +20,18 @@ Top-level keys (all optional except ``points`` and ``conditions``)::
     [[points]]                    # operating points, at least one
     name = "case 2"               # optional, default "<rpm> rpm, <load> N m"
     rpm = 1432.0                  # initial crank speed, rpm, 50 .. 10000
-    load = 31.0                   # constant load torque, N m (resisting), -1000 .. 1000
+    load = 31.0                   # load torque, N m (resisting), -1000 .. 1000: the constant
+                                  # load, or the dynamometer's feed-forward torque T0
     cycles = 4                    # engine cycles of 720 deg recorded, 1 .. 20 (default 4)
     plant = "elastic"             # "elastic" or "rigid" (default "elastic")
+    load_model = "constant"       # "constant" (default) | "dynamometer": a PI speed
+                                  # controller holding rpm (crank_slider.load.Dynamometer,
+                                  # gains from dyno_bandwidth_hz, critically damped)
+    dyno_bandwidth_hz = 2.0       # the dynamometer loop's natural frequency, Hz, 0.1 .. 20
+                                  # (default 2.0; dynamometer only)
+    step_load = 0.0               # a load step, N m, -1000 .. 1000 (default 0: none), added
+    step_cycle = 2                # at the start of this engine cycle of the record, 1 .. cycles
+                                  # (required with a step_load; on top of either load model)
 
     [[conditions]]                # sensor conditions, at least one
     name = "realistic 1 deg"      # optional, default "condition <k>"
@@ -90,6 +99,8 @@ __all__ = ["SpecError", "SweepSpec", "SweepTask", "PointSpec", "ConditionSpec", 
 TASKS_DIR = "tasks"
 LOG_ENV = "CRANK_SLIDER_SWEEP_LOG"
 PLANTS = ("elastic", "rigid")
+LOAD_MODELS = ("constant", "dynamometer")
+LOAD_KEYS = ("load_model", "dyno_bandwidth_hz", "step_load", "step_cycle")
 BASES = ("default", "ideal", "realistic")
 
 #: Columns of the sweep table, in order: the point's fields, then the results.
@@ -105,13 +116,36 @@ class SpecError(ParameterError):
 # ------------------------------------------------------------ the spec
 @dataclass(frozen=True)
 class PointSpec:
-    """An operating point: initial speed (rpm), constant load (N m), cycles, plant."""
+    """An operating point: initial speed (rpm), load (N m), cycles, plant, load model.
+
+    ``load_model`` "constant": ``load`` N m throughout; "dynamometer": a PI
+    speed controller holding ``rpm`` with ``load`` as its feed-forward torque
+    (:class:`crank_slider.load.Dynamometer`, gains for the engine's rotating
+    inertia at ``dyno_bandwidth_hz``, critically damped). ``step_load`` N m
+    (0: none) is added from the start of engine cycle ``step_cycle`` of the
+    record on (:class:`crank_slider.load.LoadStep`)."""
 
     name: str
     rpm: float
     load: float
     cycles: int = 4
     plant: str = "elastic"
+    load_model: str = "constant"
+    dyno_bandwidth_hz: float = 2.0
+    step_load: float = 0.0
+    step_cycle: int | None = None
+
+    def load_for(self, params):
+        """The load to simulate with: a float (constant, no step) or a LoadModel."""
+        from crank_slider.load import Dynamometer, LoadStep, rotating_inertia
+
+        load = float(self.load)
+        if self.load_model == "dynamometer":
+            load = Dynamometer.for_engine(rotating_inertia(params), rpm=self.rpm, load=load,
+                                          bandwidth_hz=self.dyno_bandwidth_hz)
+        if self.step_load:
+            load = LoadStep(load, float(self.step_load), at_cycle=float(self.step_cycle))
+        return load
 
 
 @dataclass(frozen=True)
@@ -239,7 +273,7 @@ def _point(k: int, d: Any) -> PointSpec:
     where = f"points[{k}]"
     if not isinstance(d, dict):
         raise _fail(where, "a table", d)
-    _unknown(where + ".", d, ["name", "rpm", "load", "cycles", "plant"])
+    _unknown(where + ".", d, ["name", "rpm", "load", "cycles", "plant", *LOAD_KEYS])
     for req in ("rpm", "load"):
         if req not in d:
             raise SpecError(f"{where}.{req}: missing (required: rpm, load)")
@@ -249,10 +283,28 @@ def _point(k: int, d: Any) -> PointSpec:
     plant = d.get("plant", "elastic")
     if plant not in PLANTS:
         raise _fail(f"{where}.plant", f"one of {', '.join(PLANTS)}", plant)
-    name = d.get("name", f"{rpm:g} rpm, {load:g} N m")
+    load_model = d.get("load_model", "constant")
+    if load_model not in LOAD_MODELS:
+        raise _fail(f"{where}.load_model", f"one of {', '.join(LOAD_MODELS)}", load_model)
+    bw = _real(f"{where}.dyno_bandwidth_hz", d.get("dyno_bandwidth_hz", 2.0), 0.1, 20.0, "Hz")
+    if "dyno_bandwidth_hz" in d and load_model != "dynamometer":
+        raise SpecError(f"{where}.dyno_bandwidth_hz: only with load_model = \"dynamometer\"")
+    step = _real(f"{where}.step_load", d.get("step_load", 0.0), -1000.0, 1000.0, "N m")
+    step_cycle = None
+    if step:
+        if "step_cycle" not in d:
+            raise SpecError(f"{where}.step_cycle: missing (required with a step_load: the "
+                            f"engine cycle of the step, 1 .. {cycles})")
+        step_cycle = _int(f"{where}.step_cycle", d["step_cycle"], 1, cycles,
+                          "(an engine cycle of the record)")
+    elif "step_cycle" in d:
+        raise SpecError(f"{where}.step_cycle: only with a nonzero step_load")
+    name = d.get("name", f"{rpm:g} rpm, {load:g} N m"
+                 + (", dynamometer" if load_model == "dynamometer" else "")
+                 + (f", step {step:g} N m at cycle {step_cycle}" if step else ""))
     if not isinstance(name, str) or not name:
         raise _fail(f"{where}.name", "a non-empty string", name)
-    return PointSpec(name, rpm, load, cycles, plant)
+    return PointSpec(name, rpm, load, cycles, plant, load_model, bw, step, step_cycle)
 
 
 def parse_spec(doc: dict[str, Any], *, base_dir: str | os.PathLike[str] = ".") -> SweepSpec:
@@ -358,8 +410,11 @@ def _compute(task: SweepTask, key: str) -> list[dict[str, Any]]:
     widest = max(task.conditions, key=lambda c: dict(c.settings)["row_deg"])
     base = {"point": pt.name, "rpm": pt.rpm, "load": pt.load, "cycles": pt.cycles,
             "plant": pt.plant, "task": key}
+    # a load model is started at the run's start by simulate_bench, and the same
+    # way by acquire (at the dense run's first sample)
+    load = pt.load_for(params)
     try:
-        _, _, sim = simulate_bench(params, rpm=pt.rpm, load=pt.load, cycles=pt.cycles,
+        _, _, sim = simulate_bench(params, rpm=pt.rpm, load=load, cycles=pt.cycles,
                                    settings=widest.acquisition(task.seeds[0]), plant=plant)
     except (AcquisitionError, SimulationError) as exc:
         # the plant run failed (stall, solver failure): every row of the task says so, and
@@ -374,7 +429,7 @@ def _compute(task: SweepTask, key: str) -> list[dict[str, Any]]:
     rows = []
     for cond in task.conditions:
         for seed in task.seeds:
-            rec, truth = acquire(sim, cond.acquisition(seed), gas="default", load=pt.load,
+            rec, truth = acquire(sim, cond.acquisition(seed), gas="default", load=load,
                                  cycles=pt.cycles, plant=plant,
                                  source=f"{pt.name}, {cond.name}, seed {seed}")
             for nf in task.nominal_factors:
