@@ -470,7 +470,9 @@ def write_report(df, spec: SweepSpec, out: str | os.PathLike[str], *,
                 r = r.iloc[0]
                 s = _num(r.eps_mean)
                 if r.seeds > 1 and np.isfinite(r.eps_mean):
-                    s += f" +- {_num(r.eps_std)}"
+                    # a spread below 1e-9 of the mean is round-off (seed-free records)
+                    sd = r.eps_std if r.eps_std > 1e-9 * abs(r.eps_mean) else 0.0
+                    s += f" +- {_num(sd)}"
                 if r.failed:
                     s += f" ({int(r.failed)} failed)"
                 cells.append(s)
