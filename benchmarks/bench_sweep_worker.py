@@ -57,6 +57,7 @@ def _best_sum(fn, tasks, repeat):
 
 def main(argv=None) -> dict:
     import dask
+    import distributed  # noqa: F401 - loads its config defaults before config.set
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tasks", type=int, default=4)

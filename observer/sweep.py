@@ -9,7 +9,7 @@ afterwards.
 
 SPEC.toml schema
 ----------------
-Top-level keys (all optional except ``points`` and ``conditions``)::
+Top-level keys (all optional except ``points`` and ``conditions`` or a ``[study]``)::
 
     engine = "engine.toml"        # engine file (SI units), relative to the spec;
                                   # default: EngineParameters.default()
