@@ -35,6 +35,7 @@ SUBCOMMANDS = [
     "observer.commands.view",
     "observer.commands.bench_data",
     "observer.commands.estimate",
+    "observer.commands.calibrate",
     "observer.commands.bench_table",
     "observer.commands.sweep",
 ]

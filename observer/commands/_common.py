@@ -79,15 +79,21 @@ def check_option(key: str, value: Any) -> float:
 
 
 def load_params(path: str | None):
-    """The engine of ``--params`` (TOML, SI units), or the default engine."""
+    """The engine of ``--params`` (TOML, SI units), or the default engine.
+
+    A ``calibrated.toml`` of ``crank-slider calibrate`` is taken too: its
+    ``[pressure_correction]`` table concerns a bench's records, not the
+    engine, and is left out here (``estimate`` applies it).
+    """
     from crank_slider import EngineParameters
+    from observer.calibrate import read_engine_file
 
     if path is None:
         return EngineParameters.default()
     p = Path(path)
     if not p.is_file():
         raise CliError(f"--params: no such file: {p}")
-    return EngineParameters.from_toml(p)
+    return read_engine_file(p)[0]
 
 
 def add_common_options(p: argparse.ArgumentParser, *, rigid: bool) -> None:

@@ -26,7 +26,6 @@ from ._common import (
     atomic_savefig,
     check_interrupted,
     check_option,
-    load_params,
     open_output,
     stage,
     write_csv,
@@ -145,10 +144,14 @@ Mean FMEP over {res.cycles['cycle'].size} complete cycle(s): {res.fmep_mean:.4g}
 
 def run(args) -> int:
     from crank_slider.records import BenchRecord, TruthRecord
+    from observer.calibrate import read_engine_file
     from observer.metrics import compare
     from observer.pipeline import EstimationError, estimate
 
-    params = load_params(args.params)
+    if not Path(args.params).is_file():
+        raise CliError(f"--params: no such file: {args.params}")
+    # a calibrated.toml (crank-slider calibrate) brings the bench's pressure correction
+    params, correction = read_engine_file(args.params)
     nominal_factor = check_option("--nominal-factor", args.nominal_factor)
     load = None if args.load is None else check_option("--load", args.load)
     src = Path(args.record)
@@ -160,6 +163,11 @@ def run(args) -> int:
     with out:
         stage(args, f"reading {src}")
         rec = BenchRecord.from_csv(src)
+        if correction is not None:
+            stage(args, f"correcting the pressure ({args.params}: phase "
+                        f"{correction.phase_deg:+.4g} deg, offset "
+                        f"{correction.offset_bar:+.4g} bar)")
+            rec = correction.apply(rec)
         stage(args, f"estimating ({args.method}) over {len(rec)} rows; the first call "
                     "builds the engine's models (~10-30 s)")
         try:
@@ -200,6 +208,8 @@ def run(args) -> int:
         _report(res, figures, comparison, out.file("report.html"))
         settings = {"record": str(src), **{k: v for k, v in res.settings.items()
                                            if k != "engine"}}
+        if correction is not None:
+            settings["pressure_correction"] = correction.to_dict()
         status = {"success": not res.diagnostics["diverged"],
                   "diagnostics": {k: v for k, v in res.diagnostics.items() if v is not None},
                   "fmep_mean_bar": res.fmep_mean, "cycles": int(res.cycles["cycle"].size)}
