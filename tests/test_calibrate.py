@@ -262,3 +262,20 @@ def test_elastic_inertia_targets(elastic_rundown, bench_kind, tolerance):
     # inertia moves by < 1e-4, so they agree to a few 1e-4 at worst
     assert cals[0.8].crankshaft_inertia == pytest.approx(cals[1.2].crankshaft_inertia,
                                                          rel=5e-4)
+
+
+def test_bench_data_motored_record_calibrates(tmp_path, capsys):
+    """bench-data --gas motored makes the unfired record calibrate needs (rigid plant)."""
+    rec = tmp_path / "rundown"
+    assert main(["bench-data", "--rigid", "--gas", "motored", "--load", "0", "--cycles", "3",
+                 "--bench", "ideal", "--phase", str(PHASE), "--offset", str(OFFSET),
+                 "--out", str(rec), "--quiet"]) == 0
+    s = tomllib.loads((rec / "settings.toml").read_text())
+    assert s["settings"]["run"]["gas"] == "motored"
+    bench = BenchRecord.from_csv(rec / "bench.csv")
+    cal = calibrate(bench, _starts()[1.2], angle="y1")
+    # the issue's targets (noise-free record): 0.05 deg, 0.02 bar, 1 %
+    assert abs(cal.phase_deg - PHASE) < 0.05
+    assert abs(cal.offset_bar - OFFSET) < 0.02
+    assert cal.crankshaft_inertia == pytest.approx(I_TRUE, rel=0.01)
+    capsys.readouterr()

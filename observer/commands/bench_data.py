@@ -66,6 +66,9 @@ def add_arguments(p) -> None:
                    help="optional columns recorded, comma-separated from y2, y3, T_load "
                         "(all; '' for y1 and p_cyl only)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random effect (0)")
+    p.add_argument("--gas", choices=("default", "motored"), default="default",
+                   help="cylinder pressure: the firing diesel (default) or motored (unfired: "
+                        "a record for crank-slider calibrate, with --load 0 a run-down)")
 
 
 def _settings(args):
@@ -120,14 +123,14 @@ def run(args) -> int:
                     f"{rpm:g} rpm, load {load:g} N m")
         plant = CrankSlider(params, elastic=args.elastic)
         rec, truth, sim = simulate_bench(params, rpm=rpm, load=load, cycles=args.cycles,
-                                         settings=settings, plant=plant,
+                                         settings=settings, plant=plant, gas=args.gas,
                                          progress=not args.quiet)
         check_interrupted()
         stage(args, f"writing {len(rec)} rows")
         rec.to_csv(out.file("bench.csv"))
         truth.to_csv(out.file("truth.csv"))
         st = bench_settings(params, settings, rpm=rpm, load=load, cycles=args.cycles,
-                            plant=kind)
+                            gas=args.gas, plant=kind)
         write_settings(out.file("settings.toml"), params, NAME,
                        {"run": st["run"], "acquisition": st["acquisition"]},
                        {"success": True, "rows": len(rec)})
