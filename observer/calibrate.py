@@ -51,7 +51,9 @@ no load unless a ``T_load`` column says otherwise):
 
    theta is the rigid rotation: with y1, y2, y3 recorded, theta_m of
    x_m = Cbar^-1 y (eq. 15) from the nominal model of the engine file at
-   factor 1 (rebuilt with the identified inertia and the fit repeated until
+   factor 1, the rod, piston and gas terms taken at the throw angle
+   phi = theta + Phi_1(pin) q1 + Phi_2(pin) q2 (the nominal model's first
+   row, eq. 13) (rebuilt with the identified inertia and the fit repeated until
    it changes by less than 1e-4, so that the answer does not depend on the
    start); else the flywheel-end encoder y2 (the flywheel carries most of
    the crank's inertia), else y1 (the gear end twists against the flywheel:
@@ -510,14 +512,19 @@ def _record_load(record, load) -> np.ndarray:
     return np.full(n, _real("load", load, -1000.0, 1000.0, "N m"))
 
 
-def _angle(record, params: EngineParameters, source: str) -> np.ndarray:
+def _angles(record, params: EngineParameters, source: str) -> tuple[np.ndarray, np.ndarray]:
+    """(theta, throw angle) in rad, shape (n,) each: the rigid rotation, and the crank
+    throw's angle phi = theta + Phi_1(pin) q1 + Phi_2(pin) q2 at which the rod,
+    piston and gas act (eq. 13); the same angle unless ``source`` is "modal"."""
     if source == "modal":
         from .nominal import NominalModel
 
         nom = NominalModel(params.replace(friction=FrictionParameters()), factor=1.0)
         y = np.column_stack([record.y1, record.y2, record.y3])
-        return np.asarray(nom.measured_states(y)[:, 0], dtype=float)
-    return np.asarray(getattr(record, source), dtype=float)
+        z = np.asarray(nom.measured_states(y), dtype=float)
+        return z[:, 0].copy(), np.array([nom.throw_angle(x) for x in z])
+    th = np.asarray(getattr(record, source), dtype=float)
+    return th, th
 
 
 def _band_fit(a_col, k_col, w, band, rows_per_cycle, trim):
@@ -628,12 +635,16 @@ def fit_inertia(record, params: EngineParameters, *, load: float | None = None,
     inertia = i_start
     history = []
     for _ in range(max_iterations):
-        th = _angle(record, current, angle)
+        th, phi = _angles(record, current, angle)
         w, a = finite_difference_derivatives(t, th)
-        if np.any(w <= 0):
+        wp, ap = finite_difference_derivatives(t, phi)
+        if np.any(w <= 0) or np.any(wp <= 0):
             raise CalibrationError("record: the crank speed is not positive at every row "
                                    "(an engine turning forward is needed)")
-        k = np.asarray(tab(th, w, a, p_gas, t_load)) - i_start * a
+        # the nominal model's first row (eq. 13): I_c theta_dd + J_s(phi) phi_dd
+        # + J_s'(phi) phi_d^2 / 2 = G(phi, p) - T_load + T_f; the tables' J holds
+        # I_c, taken out again at phi_dd
+        k = np.asarray(tab(phi, wp, ap, p_gas, t_load)) - i_start * ap
         new, stat, res_rms = _band_fit(a, k, w, (lo, hi), rows_per_cycle, trim)
         mid = math.sqrt(lo * hi)
         i_lo = _band_fit(a, k, w, (lo, mid), rows_per_cycle, trim)[0]
