@@ -41,13 +41,14 @@ no load unless a ``T_load`` column says otherwise):
    order in speed: c0 + c1 w + c2 w^2 is kept in the regression for the
    within-cycle speed ripple). What the pass band keeps is the compression
    torque's ripple, hundreds of N m, against the friction's own ripple of a
-   few N m. Bias, measured on the default engine at 1432 rpm (tests): the
-   part of the friction ripple in phase with theta_dd (Table 1's ring term is
-   not symmetric about TDC) reads the inertia about 0.1-0.2 % low in this
-   band and 1 % low without it; the elastic plant against the rigid model
-   another 0.4-0.5 % low; total 0.6-0.8 % low. Higher orders meet the
-   shaft's torsion (the error grows as (f / f_mode)^2), lower ones the
-   friction ripple.
+   few N m. Bias, measured on the default engine in a 1432 rpm run-down
+   (tests): the part of the friction ripple in phase with theta_dd (Table
+   1's ring term is not symmetric about TDC) reads the inertia 0.03 % low
+   on the rigid plant in this band (about 1 % low without the band); on the
+   elastic plant the total is 0.50 % low (0.68 % before the rod, piston and
+   gas terms were taken at the throw angle), the twisting shaft against the
+   rigid model. Higher orders meet the shaft's torsion (the error grows as
+   (f / f_mode)^2), lower ones the friction ripple.
 
    theta is the rigid rotation: with y1, y2, y3 recorded, theta_m of
    x_m = Cbar^-1 y (eq. 15) from the nominal model of the engine file at

@@ -252,7 +252,7 @@ def test_elastic_inertia_targets(elastic_rundown, bench_kind, tolerance):
     bench = elastic_rundown[bench_kind]
     cals = {f: calibrate(bench, start) for f, start in _starts().items()}
     for f, cal in cals.items():
-        # the targets: 1 % noise-free, 3 % realistic (measured -0.67 %:
+        # the targets: 1 % noise-free, 3 % realistic (measured -0.50 %:
         # the elastic shaft against the rigid model, module docstring)
         assert cal.crankshaft_inertia == pytest.approx(I_TRUE, rel=tolerance), f
         assert cal.settings["angle"] == "modal"
