@@ -178,6 +178,29 @@ def test_rigid_rundown_recovers_inertia_from_both_starts(rigid_rundown):
     assert applied.crankshaft_inertia == pytest.approx(cals[0.8].crankshaft_inertia, rel=1e-9)
 
 
+def test_rigid_driven_motored_record():
+    """A dynamometer-driven motored record (load -6 N m holds ~1432 rpm against the
+    friction): detected as motored, the same targets as the run-down."""
+    s = AcquisitionSettings(rows="edges", row_deg=1.0, clock_hz=None,
+                            pressure_phase_deg=PHASE, pressure_offset_bar=OFFSET)
+    bench, truth, _ = simulate_bench(PARAMS, rpm=1432, load=-6.0, cycles=3, settings=s,
+                                     gas="motored", plant=CrankSlider(PARAMS, elastic=False))
+    # the speed holds within 1 % (else this would be a run-down, not the case tested)
+    assert abs(truth.theta_dot[-1] / truth.theta_dot[0] - 1) < 0.01
+    cal = calibrate(bench, _starts()[0.8], angle="y1")
+    assert cal.settings["kind"] == "motored"
+    # the issue's noise-free targets: 1 %, 0.05 deg, 0.02 bar
+    assert cal.crankshaft_inertia == pytest.approx(I_TRUE, rel=0.01)
+    assert abs(cal.phase_deg - PHASE) < 0.05
+    assert abs(cal.offset_bar - OFFSET) < 0.02
+    # without its T_load column a motored record needs --load
+    import dataclasses
+
+    no_load = dataclasses.replace(bench, t_load=None)
+    with pytest.raises(CalibrationError, match="motored record needs"):
+        calibrate(no_load, PARAMS, kind="motored")
+
+
 def test_cli_calibrate_then_estimate(rigid_rundown, tmp_path, capsys):
     bench, _ = rigid_rundown
     rec = tmp_path / "bench.csv"
