@@ -123,6 +123,37 @@ RANGES: dict[str, tuple[float, float, str, bool]] = {
 ROD_RATIO_RANGE = (0.15, 0.5)
 
 
+#: The table of ``calibrated.toml`` that belongs to the bench's pressure
+#: trace (phasing, offset), not to the engine: EngineParameters ignores it.
+PRESSURE_CORRECTION_TABLE = "pressure_correction"
+_MAX_TOML_BYTES = 1_000_000  # an engine file is a few hundred bytes
+
+
+def read_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The table of a TOML file (at most 1 MB, UTF-8); every failure is one
+    :class:`ParameterError` line naming the file."""
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        if size > _MAX_TOML_BYTES:
+            raise ParameterError(f"{path}: {size} bytes; an engine file is at most "
+                                 f"{_MAX_TOML_BYTES} bytes")
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ParameterError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ParameterError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"{path}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ParameterError(f"{path}: not valid TOML: arrays or tables nested too "
+                             "deep") from None
+
+
 @dataclass(frozen=True)
 class EngineParameters:
     """Parameters of a single-cylinder crank-slider engine, SI units.
@@ -443,27 +474,13 @@ class EngineParameters:
         """Load from a TOML file (SI units, keys as the field names).
 
         Keys left out take the default engine's value; unknown keys are errors.
+        A ``[pressure_correction]`` table (what ``crank-slider calibrate``
+        adds to ``calibrated.toml``: the bench's pressure phasing and offset,
+        not the engine's) is accepted and not used here;
+        ``observer.calibrate.read_engine_file`` reads it.
         """
-        path = Path(path)
-        try:
-            size = path.stat().st_size
-            if size > _MAX_TOML_BYTES:
-                raise ParameterError(f"{path}: {size} bytes; an engine file is at most "
-                                     f"{_MAX_TOML_BYTES} bytes")
-            raw = path.read_bytes()
-        except OSError as exc:
-            raise ParameterError(f"{path}: cannot read ({exc.strerror or exc})") from None
-        try:
-            text = raw.decode("utf-8")
-        except UnicodeDecodeError as exc:
-            raise ParameterError(f"{path}: not UTF-8 text (byte {exc.start})") from None
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise ParameterError(f"{path}: not valid TOML: {exc}") from None
-        except RecursionError:
-            raise ParameterError(f"{path}: not valid TOML: arrays or tables nested too "
-                                 "deep") from None
+        data = read_toml(path)
+        data.pop(PRESSURE_CORRECTION_TABLE, None)
         return cls.from_dict(data, source=str(path))
 
     def to_toml(self, path: str | os.PathLike[str]) -> None:
@@ -477,7 +494,6 @@ class EngineParameters:
         _atomic_write_text(path, text)
 
 
-_MAX_TOML_BYTES = 1_000_000
 
 
 def _atomic_write_text(path: Path, text: str) -> None:

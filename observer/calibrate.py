@@ -90,7 +90,6 @@ import dataclasses
 import math
 import numbers
 import os
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -99,6 +98,7 @@ import numpy as np
 
 from crank_slider import CrankSlider, EngineParameters, FrictionParameters
 from crank_slider.errors import ParameterError
+from crank_slider.params import PRESSURE_CORRECTION_TABLE, read_toml
 
 __all__ = ["calibrate", "Calibration", "CalibrationError", "PressureCorrection",
            "fit_pressure", "fit_inertia", "with_crankshaft_inertia", "read_engine_file",
@@ -109,13 +109,12 @@ PA_PER_BAR = 1e5
 CYCLE_DEG = 720.0
 FIRING_TDC_DEG = 360.0
 #: name of the table of ``calibrated.toml`` that holds the pressure correction
-PRESSURE_TABLE = "pressure_correction"
+PRESSURE_TABLE = PRESSURE_CORRECTION_TABLE
 #: plausible ranges of the correction (those of the acquisition model)
 PHASE_RANGE_DEG = (-5.0, 5.0)
 OFFSET_RANGE_BAR = (-5.0, 5.0)
 DEFAULT_WINDOW_DEG = 120.0
 DEFAULT_BAND = (6.0, 30.0)
-_MAX_TOML_BYTES = 1_000_000
 
 
 class CalibrationError(ParameterError):
@@ -245,21 +244,7 @@ def read_engine_file(path: str | os.PathLike[str]
     -------
     (EngineParameters, PressureCorrection or None)
     """
-    path = Path(path)
-    try:
-        size = path.stat().st_size
-        if size > _MAX_TOML_BYTES:
-            raise ParameterError(f"{path}: {size} bytes; an engine file is at most "
-                                 f"{_MAX_TOML_BYTES} bytes")
-        text = path.read_bytes().decode("utf-8")
-    except OSError as exc:
-        raise ParameterError(f"{path}: cannot read ({exc.strerror or exc})") from None
-    except UnicodeDecodeError as exc:
-        raise ParameterError(f"{path}: not UTF-8 text (byte {exc.start})") from None
-    try:
-        data = tomllib.loads(text)
-    except (tomllib.TOMLDecodeError, RecursionError) as exc:
-        raise ParameterError(f"{path}: not valid TOML: {exc}") from None
+    data = read_toml(path)
     corr = data.pop(PRESSURE_TABLE, None)
     correction = (None if corr is None else
                   PressureCorrection.from_dict(corr, source=f"{path}: [{PRESSURE_TABLE}]"))

@@ -136,6 +136,8 @@ def test_calibrated_file_round_trip(tmp_path):
     write_calibrated(path, PARAMS, corr)
     params, got = read_engine_file(path)
     assert params == PARAMS and got == corr
+    # the plain reader takes calibrated.toml too (the correction table set aside)
+    assert EngineParameters.from_toml(path) == PARAMS
     # a plain engine file has no correction
     PARAMS.to_toml(tmp_path / "plain.toml")
     assert read_engine_file(tmp_path / "plain.toml")[1] is None
