@@ -73,15 +73,20 @@ __all__ = ["lowpass_motion", "taraza_motion", "lumped_inertias", "lumped_weights
 TWO_PI = 2.0 * math.pi
 CYCLE = 4.0 * math.pi
 
-#: default cutoff of ``lowpass``, crank-angle orders (per revolution); chosen
-#: by :mod:`observer.tuning` (see there and the README's table)
-LOWPASS_CUTOFF_ORDER = 20.0
+#: default cutoff of ``lowpass``, crank-angle orders (per revolution): chosen
+#: by :mod:`observer.tuning` (benchmarks/tune_methods.py, benchmarks/tuning.json:
+#: held-out eps_fe 0.129 with 25 orders on the flywheel encoder against 6.48
+#: with the former default, 20 orders on the gear-end encoder)
+LOWPASS_CUTOFF_ORDER = 25.0
 #: Butterworth order of ``lowpass`` (applied twice by filtfilt)
 LOWPASS_FILTER_ORDER = 4
-#: default highest crank-angle order kept by ``taraza``
-TARAZA_MAX_ORDER = 20.0
-#: knot spacing of the cubic-spline trend of t(theta) in ``taraza``, engine cycles
-TARAZA_TREND_CYCLES = 1.0
+#: default highest crank-angle order kept by ``taraza``: chosen by
+#: :mod:`observer.tuning` (held-out eps_fe 0.137 with 25 orders and a trend
+#: knot every half cycle against 0.145 with 20 orders and one a cycle)
+TARAZA_MAX_ORDER = 25.0
+#: knot spacing of the cubic-spline trend of t(theta) in ``taraza``, engine
+#: cycles (chosen with TARAZA_MAX_ORDER)
+TARAZA_TREND_CYCLES = 0.5
 #: relative change of the cycle-mean speed over a record beyond which the
 #: steady-state assumption of ``taraza`` does not hold (flagged, not refused)
 STEADY_DRIFT = 0.01
@@ -200,9 +205,10 @@ def _filtfilt_padded(sos, x: np.ndarray, step: float, period_samples: float
     than 1.5 engine cycles of rows, each end is padded with the signal one
     engine cycle away (720 deg), shifted to meet the end value: the filter's
     start-up transient then runs over engine-like data instead of the
-    record, which an odd extension left at 117 rad/s^2 of theta_ddot at the
-    record's ends on a test signal with 1.3 inside (scipy's default pad is
-    ~15 samples). Shorter records take scipy's odd extension.
+    record: on a test signal (orders up to 3, 20-order cutoff, 1 deg rows)
+    theta_ddot was off by 117 rad/s^2 at the record's ends with an odd
+    extension and 4.5 with this one, against 1.3 inside (scipy's default
+    pad is ~15 samples). Shorter records take scipy's odd extension.
     """
     n = x.size
     per_cycle = int(round(CYCLE / step))

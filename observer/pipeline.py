@@ -31,8 +31,9 @@ Methods (``METHODS``; each says which channels it needs):
 ``lowpass``
     P-omega on the encoder speed low-pass filtered with zero phase in the
     crank-angle domain (the paper's ref. 7; :mod:`observer.baselines`):
-    ``cutoff_order`` (crank-angle orders) or ``cutoff_hz``, ``filter_order``,
-    ``encoder`` ("y1" or "y2"); needs y1 (or y2).
+    ``cutoff_order`` (crank-angle orders, default 25) or ``cutoff_hz``,
+    ``filter_order``, ``encoder`` ("y1", "y2" or "auto": the flywheel
+    encoder y2 when recorded); needs y1.
 ``taraza``
     Taraza's method (the paper's ref. 8; :mod:`observer.baselines`): the
     inertia-weighted mean of the two encoders from a two-inertia lumping of
@@ -329,16 +330,20 @@ def _method_smo_continuous(ctx: _Context, **gain_options) -> _MethodOutput:
 
 def _method_lowpass(ctx: _Context, *, cutoff_order: float | None = None,
                     cutoff_hz: float | None = None, filter_order: int | None = None,
-                    encoder: str = "y1") -> _MethodOutput:
+                    encoder: str = "auto") -> _MethodOutput:
     """P-omega on a zero-phase low-pass-filtered encoder speed (the paper's ref. 7;
     :func:`observer.baselines.lowpass_motion`): crank-angle domain, rows
     resampled to a uniform angle when they are not; ``cutoff_order`` in
-    crank-angle orders or ``cutoff_hz`` in Hz; ``encoder`` "y1" (gear end,
-    default) or "y2" (flywheel)."""
+    crank-angle orders or ``cutoff_hz`` in Hz; ``encoder`` "y1" (gear end),
+    "y2" (flywheel) or "auto" (default: y2 when the record has it, else y1;
+    the tuning found the flywheel encoder far better, 0.13 against 6.5)."""
     from . import baselines as B
 
-    if encoder not in ("y1", "y2"):
-        raise ValueError(f"encoder must be 'y1' (gear end) or 'y2' (flywheel), got {encoder!r}")
+    if encoder not in ("y1", "y2", "auto"):
+        raise ValueError(f"encoder must be 'y1' (gear end), 'y2' (flywheel) or 'auto', got "
+                         f"{encoder!r}")
+    if encoder == "auto":
+        encoder = "y2" if "y2" in ctx.y else "y1"
     if encoder not in ctx.y:
         raise ValueError(f"lowpass with encoder={encoder!r} needs a {encoder} column; the "
                          f"record has {', '.join(sorted(ctx.y))}")

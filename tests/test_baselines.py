@@ -194,18 +194,23 @@ def test_baselines_on_an_ideal_rigid_record(rigid_run):
     # the rigid plant has no elastic motion: what is left is each method's
     # own error. raw: three-point differences at 1 deg (measured 0.005);
     # lowpass at 40 orders on y1: the rigid superharmonics above the cutoff
-    # (0.023); taraza: the cycle harmonics to 20 orders with the run's 0.1 %
-    # drift of the mean speed (the fluctuation's amplitude changes with it;
-    # 0.13-0.16 measured). Bounds: about 1.5 x the measurement.
+    # (0.023); taraza at 20 orders, a trend knot a cycle: the truncation and
+    # the run's 0.16 % drift of the mean speed over these two cycles (the
+    # fluctuation's amplitude changes with it; measured 0.10). Bounds about
+    # 1.5-2 x the measurement. (taraza's tuned defaults, 25 orders and a knot
+    # every half cycle, chosen on 3-4-cycle elastic records, give 0.27 on
+    # this 2-cycle record: the half-cycle trend takes part of the periodic
+    # motion when there are only two cycles to average.)
     rec, truth = rigid_run
     e = {}
-    for method, kw in (("raw", {}), ("lowpass", {"cutoff_order": 40.0}), ("taraza", {})):
+    for method, kw in (("raw", {}), ("lowpass", {"cutoff_order": 40.0, "encoder": "y1"}),
+                       ("taraza", {"max_order": 20.0, "trend_cycles": 1.0})):
         res = estimate(rec, P0, method=method, **kw)
         e[method] = compare(res, truth, P0)["eps_fe"]
         assert res.settings["method"] == method
     assert e["raw"] <= 0.01, e
     assert e["lowpass"] <= 0.04, e
-    assert e["taraza"] <= 0.25, e
+    assert e["taraza"] <= 0.2, e
     # the default cutoff keeps fewer superharmonics: worse on rigid data
     e_def = compare(estimate(rec, P0, method="lowpass"), truth, P0)["eps_fe"]
     assert e_def > e["lowpass"]
@@ -223,10 +228,12 @@ def test_lowpass_on_the_flywheel_encoder_needs_it(rigid_run):
 
     rec, _ = rigid_run
     one = BenchRecord(t=rec.t, y1=rec.y1, p_cyl=rec.p_cyl, t_load=rec.t_load)
-    estimate(one, P0, method="lowpass")  # y1 is enough
+    # y1 is enough; "auto" (the default) takes the flywheel encoder when recorded
+    assert estimate(one, P0, method="lowpass").settings["method_settings"]["encoder"] == "y1"
+    assert estimate(rec, P0, method="lowpass").settings["method_settings"]["encoder"] == "y2"
     with pytest.raises(ValueError, match="encoder='y2' needs a y2 column"):
         estimate(one, P0, method="lowpass", encoder="y2")
-    with pytest.raises(ValueError, match="encoder must be 'y1'"):
+    with pytest.raises(ValueError, match="encoder must be 'y1' .* or 'auto'"):
         estimate(rec, P0, method="lowpass", encoder="y9")
     with pytest.raises(ValueError, match=r"needs y1, y2.*missing y2"):
         estimate(one, P0, method="taraza")
