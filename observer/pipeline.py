@@ -198,8 +198,12 @@ def _method_modal(ctx: _Context) -> _MethodOutput:
 
 # the jerk intensity of theta's unknown acceleration at 1432 rpm, rad^2/s^5,
 # scaled with the mean speed cubed (the friction and the model's errors
-# change over crank angle, so their rate over time grows with speed)
-KALMAN_ACCEL_NOISE = 1.0e6
+# change over crank angle, so their rate over time grows with speed). Chosen by
+# observer.tuning (docs/tuning.md): 3e5 gave held-out eps_fe 0.275 (kalman) and
+# 0.272 (smo) on held elastic records at 1432 and 2200 rpm, against 0.349 and
+# 0.338 with the former 1e6; the issue-10 bounds of tests/test_estimate.py
+# (fast and slow) hold with it
+KALMAN_ACCEL_NOISE = 3.0e5
 KALMAN_REFERENCE_SPEED = 150.0  # rad/s
 KALMAN_MODAL_ACCEL_NOISE = 1.0e12
 NOISE_ROWS = 4000  # innovations the measurement-noise estimate uses
