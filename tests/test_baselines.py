@@ -258,7 +258,7 @@ def test_a_wrong_engine_description_reaches_every_method(rigid_run):
     # params.scaled(0.8) with nominal_factor 1.0 is the same nominal model as
     # params with nominal_factor 0.8 (the same motion to round-off), and
     # P-omega then runs on the scaled engine (a different T_fe)
-    for method in ("modal", "kalman"):
+    for method in ("modal", "kalman", "smo"):
         a = estimate(rec, P0.scaled(0.8), method=method, nominal_factor=1.0)
         b = estimate(rec, P0, method=method, nominal_factor=0.8)
         assert np.allclose(a.theta_ddot, b.theta_ddot, rtol=1e-9, atol=1e-9), method
