@@ -67,7 +67,8 @@ def run(rtols, jacobian="modal", span_deg=720.0, start="stiff-static", speed=W,
         rows.append(row)
         log(f"Radau {rtol:g} ({jacobian}): nfev {row['nfev']}, cpu {cpu:.2f} s, "
             f"worst q1..q4 {row['worst_q1_q4']:.2e}, {errs}")
-    return {"span_deg": span_deg, "start": start, "theta_dot0": speed, "reference": "DOP853 rtol 1e-10",
+    return {"span_deg": span_deg, "start": start, "theta_dot0": speed,
+            "reference": "DOP853 rtol 1e-10",
             "reference_nfev": ref.stats["nfev"], "reference_cpu_s": ref_cpu,
             "amplitudes": {s: float(np.max(np.abs(_sig(ref, s)))) for s in SIGNALS},
             "rows": rows}
