@@ -93,6 +93,9 @@ def test_notebook_is_stripped(path):
         assert cell.execution_count is None, f"{path.name}: cell {i} has an execution count"
 
 
+# 80 s for the three on a quiet 2-core machine: in CI (-m "slow or not slow"),
+# out of the default run, which must stay well under 15 minutes
+@pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=_ids)
 def test_notebook_runs(path, kernel_name):
     nb = nbformat.read(path, as_version=4)
