@@ -49,6 +49,7 @@ from typing import Any
 
 import numpy as np
 
+from .report import _plt
 from .sweep import SETTING_COLUMNS, StudyDesign, SweepSpec
 
 __all__ = ["case_table", "one_at_a_time", "factorial_table", "error_budget", "ranking",
@@ -282,15 +283,6 @@ def ranking(cases, spec: SweepSpec):
 
 
 # ------------------------------------------------------------ figures
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _oat_figure(key: str, table, design: StudyDesign, methods: list[str], path: Path) -> Path:
     from crank_slider._io import atomic_savefig
 
