@@ -132,14 +132,19 @@ def _np_tanh_float(x: float) -> float:
     return float(np.tanh(x))
 
 
+def _float_maximum(a: float, b: float) -> float:
+    """np.maximum on two finite floats: np.maximum(-0.0, 0.0) is +0.0 (builtin
+    max would keep -0.0). Also the compiled kernels' maximum."""
+    return b if a <= b else a
+
+
 _SCALAR_MATH = SimpleNamespace(
     tanh=math.tanh,
     exp=math.exp,
     sqrt=math.sqrt,
     sin=math.sin,
     cos=math.cos,
-    # np.maximum(-0.0, 0.0) is +0.0 (builtin max would keep -0.0).
-    maximum=lambda a, b: b if a <= b else a,
+    maximum=_float_maximum,
     # Half to even, as np.round; an int, exact in the product with 4 pi.
     round=round,
     step_tanh=_np_tanh_float,

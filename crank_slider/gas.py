@@ -298,6 +298,63 @@ def _check_table(
     return a, p, False
 
 
+def _right_index(x, t: float) -> int:
+    """Number of breakpoints <= t (``bisect_right``; numpy's ``searchsorted(x, t,
+    "right")`` in the compiled kernels)."""
+    return bisect_right(x, t)
+
+
+def pchip_eval(a, x, period, coef, last, theta, nu):
+    """Value (`nu` 0, Pa) or slope (`nu` 1, Pa/rad) of a periodic piecewise cubic at one angle.
+
+    The one evaluation routine of :class:`GasPressureTable` for a single
+    angle, in plain Python and compiled (:mod:`crank_slider.force_kernels`).
+    It does the same operations, in the same order, as scipy's
+    ``spline(wrap(theta), nu)`` for the table's ``CubicHermiteSpline``: the
+    wrap ``a + (theta - a) % 4 pi``, the periodic map of ``PPoly.__call__``
+    (``x[0] + (t - x[0]) % (x[-1] - x[0])``; Python's float ``%`` is
+    ``np.mod``), the interval ``x[i] <= t < x[i + 1]`` (the last one closed)
+    and scipy's evaluation of the local polynomial ``c0 s^3 + c1 s^2 + c2 s
+    + c3`` as a sum of powers (not Horner), so the result is the same float.
+
+    Parameters
+    ----------
+    a : float
+        Wrap origin, rad.
+    x : sequence of float, length n + 1
+        Breakpoints, rad, increasing; ``period = x[-1] - x[0]``.
+    period : float
+        rad.
+    coef : sequence of 4-sequences, length >= n
+        Power-basis coefficients (c0, c1, c2, c3) of each interval.
+    last : int
+        Index of the last interval (n - 1).
+    theta : float
+        Crank angle, rad.
+    nu : int
+        0 (value) or 1 (first derivative).
+
+    Returns
+    -------
+    float
+        NaN for a non-finite angle.
+    """
+    x0 = x[0]
+    t = a + (theta - a) % CYCLE_RAD
+    t = x0 + (t - x0) % period
+    if not (x0 <= t <= x[-1]):  # NaN from a non-finite theta
+        return math.nan
+    i = _right_index(x, t) - 1
+    if i > last:  # t == x[-1]: the last interval is closed
+        i = last
+    c0, c1, c2, c3 = coef[i]
+    s = t - x[i]
+    z = s * s
+    if nu == 0:
+        return 0.0 + c3 + c2 * s + c1 * z + c0 * (z * s)
+    return 0.0 + c2 + c1 * s * 2.0 + c0 * z * 3.0
+
+
 @dataclass(frozen=True, eq=False)
 class GasPressureTable:
     """Periodic table of absolute cylinder pressure against crank angle.
@@ -383,30 +440,34 @@ class GasPressureTable:
     def _scalar_eval(self, theta: float, nu: int) -> float | None:
         """Spline value (`nu` 0) or slope (`nu` 1) at one angle, in plain Python.
 
-        The same operations, in the same order, as ``self._spline(self._wrap(
-        theta), nu)``: the wrap above, the periodic map of ``PPoly.__call__``
-        (``x[0] + (t - x[0]) % (x[-1] - x[0])``; Python's float ``%`` is
-        ``np.mod``), the interval ``x[i] <= t < x[i + 1]`` (the last one
-        closed) and scipy's evaluation of the local polynomial
-        ``c0 s^3 + c1 s^2 + c2 s + c3`` as a sum of powers (not Horner), so
-        the result is the same float. Returns None (use scipy) for a
-        non-finite angle.
+        :func:`pchip_eval` on this table's breakpoints and coefficients (the
+        same float as scipy's evaluation); None (use scipy) for a non-finite
+        angle.
         """
         a, x, period, coef, last = self._fast
-        x0 = x[0]
-        t = a + (theta - a) % CYCLE_RAD
-        t = x0 + (t - x0) % period
-        if not (x0 <= t <= x[-1]):  # NaN from a non-finite theta
-            return None
-        i = bisect_right(x, t) - 1
-        if i > last:  # t == x[-1]: the last interval is closed
-            i = last
-        c0, c1, c2, c3 = coef[i]
-        s = t - x[i]
-        z = s * s
-        if nu == 0:
-            return 0.0 + c3 + c2 * s + c1 * z + c0 * (z * s)
-        return 0.0 + c2 + c1 * s * 2.0 + c0 * z * 3.0
+        value = pchip_eval(a, x, period, coef, last, theta, nu)
+        return None if value != value else value  # NaN: not finite
+
+    def kernel_arrays(self) -> tuple[float, float, NDArray[np.float64]]:
+        """The table as the compiled force kernels read it (:mod:`crank_slider.force_kernels`).
+
+        Returns
+        -------
+        wrap : float
+            Wrap origin in rad (the first table angle).
+        period : float
+            Period of the breakpoints in rad (``4 pi`` up to rounding).
+        tab : ndarray, shape (n + 1, 5)
+            Column 0 the n + 1 breakpoints in rad, columns 1-4 the power-basis
+            coefficients (c0 s^3 + c1 s^2 + c2 s + c3, Pa/rad^k) of each of the
+            n intervals (the last row's are zeros): the arguments ``x`` and
+            ``coef`` of :func:`pchip_eval`.
+        """
+        a, x, period, coef, _ = self._fast
+        tab = np.zeros((len(x), 5))
+        tab[:, 0] = x
+        tab[:-1, 1:] = coef
+        return a, period, tab
 
     def __call__(self, theta: ArrayLike) -> float | NDArray[np.float64]:
         """Absolute cylinder pressure.

@@ -88,6 +88,37 @@ def rotating_inertia(params) -> float:
     return float(params.crankshaft_inertia) + reciprocating_inertia(params)
 
 
+# The torque formulas, written once: the load models below call them, and
+# crank_slider.force_kernels compiles the same functions for its kernels.
+def dyno_integral(omega_set: float, t0: float, theta0: float, t: float, theta: float) -> float:
+    """int (omega - omega_set) dt since (t0, theta0) in rad: ``theta - theta0 -
+    omega_set (t - t0)`` (omega_set rad/s, t0 and t s, theta0 and theta rad)."""
+    return theta - theta0 - omega_set * (t - t0)
+
+
+def dyno_torque(omega_set: float, t0_load: float, kp: float, ki: float, t0: float,
+                theta0: float, t: float, theta: float, theta_dot: float) -> float:
+    """The :class:`Dynamometer` PI law in N m: ``t0_load + kp (theta_dot - omega_set) + ki
+    dyno_integral(...)`` (kp N m s/rad, ki N m/rad, theta_dot rad/s)."""
+    return t0_load + kp * (theta_dot - omega_set) + ki * dyno_integral(omega_set, t0, theta0,
+                                                                        t, theta)
+
+
+def step_fraction(at_cycle: bool, at: float, rise_time: float, t: float, theta: float
+                  ) -> float:
+    """How much of a :class:`LoadStep` acts, 0 .. 1.
+
+    ``at_cycle`` true: a jump when theta (rad) reaches ``4 pi at`` (``at`` in
+    engine cycles); false: at time ``at`` (s), ramped over ``rise_time`` s
+    (0: a jump). t in s.
+    """
+    if at_cycle:
+        return 1.0 if theta >= CYCLE * at else 0.0
+    if rise_time > 0:
+        return min(1.0, max(0.0, (t - at) / rise_time))
+    return 1.0 if t >= at else 0.0
+
+
 class LoadModel:
     """A load torque that may depend on time and on the crank's rigid motion.
 
@@ -182,11 +213,13 @@ class Dynamometer(LoadModel):
         """int (omega - omega_set) dt since (t0, theta0), rad."""
         t0 = 0.0 if self.t0 is None else self.t0
         th0 = 0.0 if self.theta0 is None else self.theta0
-        return theta - th0 - self.omega_set * (t - t0)
+        return dyno_integral(self.omega_set, t0, th0, t, theta)
 
     def torque(self, t: float, theta: float, theta_dot: float) -> float:
-        return (self.t0_load + self.kp * (theta_dot - self.omega_set)
-                + self.ki * self.integral(t, theta))
+        t0 = 0.0 if self.t0 is None else self.t0
+        th0 = 0.0 if self.theta0 is None else self.theta0
+        return dyno_torque(self.omega_set, self.t0_load, self.kp, self.ki, t0, th0, t, theta,
+                           theta_dot)
 
     def describe(self) -> dict[str, Any]:
         return {"model": "dynamometer", "rpm": self.omega_set / RPM, "t0_load_N_m": self.t0_load,
@@ -242,10 +275,8 @@ class LoadStep(LoadModel):
     def fraction(self, t: float, theta: float) -> float:
         """How much of the step acts, 0 .. 1."""
         if self.at_cycle is not None:
-            return 1.0 if theta >= CYCLE * self.at_cycle else 0.0
-        if self.rise_time > 0:
-            return min(1.0, max(0.0, (t - self.at_time) / self.rise_time))
-        return 1.0 if t >= self.at_time else 0.0
+            return step_fraction(True, self.at_cycle, 0.0, t, theta)
+        return step_fraction(False, self.at_time, self.rise_time, t, theta)
 
     def torque(self, t: float, theta: float, theta_dot: float) -> float:
         base = (self.base.torque(t, theta, theta_dot) if isinstance(self.base, LoadModel)

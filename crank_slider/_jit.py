@@ -1,0 +1,68 @@
+"""Compile plain-Python float functions with numba, keeping one definition of each.
+
+The plant's formulas (friction terms, the gas table's interpolation, the load
+laws) are plain Python functions that the numpy/scalar paths call as they
+are. :func:`compile_functions` re-creates each from its own code object with
+a copy of its module's globals in which the names of the other compiled
+functions (and any ``overrides``) stand for their compiled versions, and
+hands that to ``numba.njit``: the source is the same, only the names it
+calls change. This is the technique of ``observer.kernels.compiled``, kept
+on the plant side because ``crank_slider`` never imports ``observer``.
+"""
+
+from __future__ import annotations
+
+import types
+from collections.abc import Callable, Iterable
+from typing import Any
+
+__all__ = ["compile_functions"]
+
+
+def compile_functions(functions: Iterable[Callable], *, overrides: dict[str, Any] | None = None,
+                      inline: Iterable[str] = ()) -> dict[str, Any] | None:
+    """Compile `functions` with numba so that they call each other compiled.
+
+    Parameters
+    ----------
+    functions : iterable of functions
+        Plain Python functions (numba's nopython subset); names must be unique.
+    overrides : dict, optional
+        Global names to replace in every compiled function's scope (e.g. a
+        search routine whose Python version uses ``bisect``), by value:
+        numba-callable objects (compiled functions, math functions, modules).
+    inline : iterable of str
+        Names compiled with ``inline="always"`` (small helpers).
+
+    Returns
+    -------
+    dict or None
+        Compiled dispatchers by name (``cache=True``: compiled once per
+        machine and signature, loaded from disk afterwards), or None when numba
+        cannot be imported.
+    """
+    try:
+        import numba
+    except ImportError:
+        return None
+    functions = list(functions)
+    names = [f.__name__ for f in functions]
+    if len(set(names)) != len(names):
+        raise ValueError(f"function names must be unique, got {names}")
+    inline = set(inline)
+    compiled: dict[str, Any] = {}
+    scopes = []
+    for f in functions:
+        scope = dict(f.__globals__)
+        g = types.FunctionType(f.__code__, scope, f.__name__, f.__defaults__, f.__closure__)
+        g.__module__, g.__qualname__, g.__doc__ = f.__module__, f.__qualname__, f.__doc__
+        opts = {"inline": "always"} if f.__name__ in inline else {}
+        compiled[f.__name__] = numba.njit(cache=True, nogil=True, **opts)(g)
+        scopes.append(scope)
+    # numba resolves globals when it first compiles, so filling the scopes now
+    # makes every call between these functions a call of the compiled version
+    for scope in scopes:
+        scope.update(compiled)
+        if overrides:
+            scope.update(overrides)
+    return compiled
