@@ -15,6 +15,21 @@ script times, in one process and over states spread through a cycle
 checks that the fast path gives the numbers of the numpy path and prints a
 table, with the ratio ``numpy 0-d / scalar``.
 
+A second table times the force part of the plants' right-hand side
+(``PlantODE.evaluate``) per call, for the rigid, full elastic and reduced
+("modal") plants under the default forcing (firing Wiebe gas, friction, a
+constant load):
+
+* ``python``: the force part as it ran before the compiled kernels (the
+  forcing's ``pressure`` and ``load_torque``, ``friction_components``' scalar
+  path, the numpy assembly of ``applied_forces``), restated below as the
+  baseline and checked to give the kernel's numbers;
+* ``kernel``: the compiled ``force_kernels.plant_forces`` as
+  ``PlantODE.evaluate`` calls it;
+
+and the whole ``evaluate`` (kinematics, forces, accelerations) with each,
+wall and CPU time (best of `repeat`), ratios python / kernel.
+
 Run as ``python benchmarks/bench_forces.py [--repeat N]``.
 """
 
@@ -137,6 +152,105 @@ def bench_gas(
     )
 
 
+def _python_force_part(plant, forcing, t, q, v, kin):
+    """The force part of PlantODE.evaluate before the compiled kernels (the baseline)."""
+    c_idx, c_w = plant.crank_projection()
+    p_gas = forcing.pressure(float(kin.angles[-1]))
+    t_load = forcing.load_torque(t, float(c_w @ q[c_idx]), float(c_w @ v[c_idx]))
+    fric, f_piston, torques = plant._applied_scalars_python(kin, v, p_gas, t_load,
+                                                            forcing.friction)
+    springs, damping = plant._elastic_forces(q, v)
+    tau = springs + damping + kin.jz.T @ torques
+    tau[plant.i_piston] += f_piston
+    w = kin.jz @ v
+    v_p = float(v[plant.i_piston])
+    w_half = 0.5 * (w[1] + w[2])
+    power = np.array([-p_gas * plant.params.piston_area * v_p, -t_load * w[3],
+                      fric.ring_boundary * v_p, fric.ring_viscous * v_p, fric.skirt * v_p,
+                      fric.valve_train * w[0], fric.auxiliaries * w_half,
+                      fric.loaded_bearings * w_half, float(damping @ v)])
+    return tau, power
+
+
+def _per_call(run: Callable[[], object], calls: int, repeat: int) -> tuple[float, float]:
+    """(wall, CPU) us per call, each the best of `repeat`."""
+    import time
+
+    number = max(1, int(0.2 / max(timeit.timeit(run, number=1), 1e-9)))
+    walls, cpus = [], []
+    for _ in range(repeat):
+        w0, c0 = time.perf_counter(), time.process_time()
+        for _ in range(number):
+            run()
+        walls.append(time.perf_counter() - w0)
+        cpus.append(time.process_time() - c0)
+    return min(walls) / number / calls * 1e6, min(cpus) / number / calls * 1e6
+
+
+def _bench_plant(plant, repeat: int) -> tuple:
+    """(nv, forces py, forces kernel, evaluate py, evaluate kernel, max dev) of one plant."""
+    from crank_slider.dynamics import Forcing, PlantODE
+
+    params = plant.params
+    forcing = Forcing(WiebeDieselPressure.for_engine(params), params.crankcase_pressure, 12.0,
+                      True)
+    ode = PlantODE(plant, forcing)
+    rng = np.random.default_rng(2)
+    states = []
+    for th in np.linspace(0.0, 4.0 * math.pi, 8, endpoint=False):
+        q, v = plant.initial_state(float(th), float(150.0 + rng.normal(0.0, 5.0)))
+        states.append((float(rng.uniform(0.0, 0.1)), q, v, plant.station_kinematics(q)))
+    dev = 0.0
+    for t, q, v, kin in states:
+        tau0, pw0 = _python_force_part(plant, forcing, t, q, v, kin)
+        plant.station_kinematics(q)
+        _, pw1 = ode.evaluate(t, q, v)[:2]
+        tau1 = plant.applied_forces(q, v, forcing.pressure(float(kin.angles[-1])), 12.0,
+                                    kinematics=kin)[0]
+        dev = max(dev, float(np.max(np.abs(tau1 - tau0)) / np.max(np.abs(tau0))),
+                  float(np.max(np.abs(pw1 - pw0)) / np.max(np.abs(pw0))))
+    cf = ode._compiled
+    k_idx, k, c_mat, c_idx, c_w = plant.force_arrays()
+    kern = ode._plant_forces
+    s_out, tau_out, p_out = np.empty(14), np.empty(plant.nv), np.empty(9)
+
+    def py_forces() -> None:
+        for t, q, v, kin in states:
+            _python_force_part(plant, forcing, t, q, v, kin)
+
+    def kernel_forces() -> None:
+        for t, q, v, kin in states:
+            kern(cf.consts, cf.gas_tab, t, np.ascontiguousarray(q), np.ascontiguousarray(v),
+                 np.ascontiguousarray(kin.jz), kin.angles, c_idx, c_w, k_idx, k, c_mat,
+                 plant.i_piston, s_out, tau_out, p_out)
+
+    def py_evaluate() -> None:
+        for t, q, v, _ in states:
+            kin = plant.station_kinematics(q)
+            tau, _ = _python_force_part(plant, forcing, t, q, v, kin)
+            plant.accelerations(q, v, tau, kinematics_ready=plant.elastic)
+
+    def kernel_evaluate() -> None:
+        for t, q, v, _ in states:
+            ode.evaluate(t, q, v)
+
+    n = len(states)
+    return (plant.nv, _per_call(py_forces, n, repeat), _per_call(kernel_forces, n, repeat),
+            _per_call(py_evaluate, n, repeat), _per_call(kernel_evaluate, n, repeat), dev)
+
+
+def bench_rhs(repeat: int) -> list[tuple]:
+    """Per-call force part and whole evaluate, python baseline against the kernel."""
+    from crank_slider import CrankSlider, EngineParameters
+
+    params = EngineParameters()
+    rows = []
+    for label, kw in (("rigid", {"elastic": False}), ("elastic", {}),
+                      ("modal", {"reduction": "modal"})):
+        rows.append((label, *_bench_plant(CrankSlider(params, **kw), repeat)))
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5, help="timing repeats (best is kept)")
@@ -164,6 +278,17 @@ def main() -> None:
         "ratio = numpy 0-d / scalar; max dev = largest |fast - numpy| / max(|numpy|, 1)"
         " over the timed states"
     )
+    print()
+    head = (f"{'plant':8s} {'nv':>3s} {'forces py us':>13s} {'kernel us':>10s} {'ratio':>6s}"
+            f" {'evaluate py us':>15s} {'kernel us':>10s} {'ratio':>6s} {'max dev':>8s}")
+    print(head + "   (wall; CPU in brackets)")
+    print("-" * len(head))
+    for label, nv, f_py, f_k, e_py, e_k, dev in bench_rhs(repeat):
+        print(f"{label:8s} {nv:3d} {f_py[0]:13.2f} {f_k[0]:10.2f} {f_py[0] / f_k[0]:6.1f}"
+              f" {e_py[0]:15.2f} {e_k[0]:10.2f} {e_py[0] / e_k[0]:6.2f} {dev:8.1e}"
+              f"   [{f_py[1]:.1f} / {f_k[1]:.1f}; {e_py[1]:.1f} / {e_k[1]:.1f}]")
+    print("forces: the force part of PlantODE.evaluate per call; evaluate: the whole call;"
+          " max dev = largest |kernel - python| / max |python| of tau and power")
 
 
 if __name__ == "__main__":

@@ -26,6 +26,14 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
+from .force_kernels import (
+    N_OUT,
+    OUT_P_GAS,
+    OUT_T_LOAD,
+    ForcingNotCompilable,
+    compile_forcing,
+    kernel,
+)
 from .load import LoadModel, load_torque
 from .plant import FRICTION_TERMS, AssemblyError
 
@@ -101,6 +109,11 @@ class PlantODE:
         Right-hand sides and Jacobians evaluated.
     max_solver_iterations : int
         Largest iteration count of Pinocchio's proximal solver seen.
+    compiled_reason : str or None
+        None when the forces run through the compiled kernel
+        (:func:`crank_slider.force_kernels.compile_forcing`), else why not (a
+        Python gas model or load function): they then run through the
+        forcing's callables and :meth:`CrankSlider.applied_forces`.
     """
 
     def __init__(self, plant: CrankSlider, forcing: Forcing, *, max_nfev: int | None = None,
@@ -119,6 +132,17 @@ class PlantODE:
         self._k = plant.joint_stiffness
         self._c = plant.damping_matrix() if plant.elastic else None
         self._crank_idx, self._crank_w = plant.crank_projection()
+        # the forces through one compiled kernel when the forcing packs
+        # (force_kernels.compile_forcing); else the forcing's Python callables
+        try:
+            self._compiled = compile_forcing(plant, forcing)
+        except ForcingNotCompilable as exc:
+            self._compiled = None
+            self.compiled_reason = exc.reason
+        else:
+            self.compiled_reason = None
+            self._force_arrays = plant.force_arrays()
+            self._plant_forces = kernel("plant_forces")
 
     # ------------------------------------------------------------ bookkeeping
     def start(self) -> None:
@@ -152,16 +176,35 @@ class PlantODE:
         """
         plant = self.plant
         kin = plant.station_kinematics(q)
+        if self._compiled is not None:
+            cf = self._compiled
+            k_idx, k, c_mat, c_idx, c_w = self._force_arrays
+            s = np.empty(N_OUT)
+            tau = np.empty(self.nv)
+            power = np.empty(self.nw)
+            self._plant_forces(cf.consts, cf.gas_tab, float(t), np.ascontiguousarray(q),
+                               np.ascontiguousarray(v), np.ascontiguousarray(kin.jz),
+                               kin.angles, c_idx, c_w, k_idx, k, c_mat, plant.i_piston, s, tau,
+                               power)
+            p_gas, t_load = float(s[OUT_P_GAS]), float(s[OUT_T_LOAD])
+            fric = plant._scalars_friction(s, self.forcing.friction)
+        else:
+            tau, power, p_gas, t_load, fric = self._python_forces(t, q, v, kin)
+        a, it = plant.accelerations(q, v, tau, kinematics_ready=plant.elastic)
+        if it > self.max_solver_iterations:
+            self.max_solver_iterations = it
+        return a, power, p_gas, t_load, fric, kin
+
+    def _python_forces(self, t, q, v, kin):
+        """(tau, power, p_gas, t_load, fric) through the forcing's Python callables."""
+        plant = self.plant
         f = self.forcing
         p_gas = f.pressure(float(kin.angles[-1])) if f.gas is not None else 0.0
         t_load = f.load_torque(t, float(self._crank_w @ q[self._crank_idx]),
                                float(self._crank_w @ v[self._crank_idx]))
         tau, power, fric = plant.applied_forces(q, v, p_gas, t_load, friction=f.friction,
                                                 kinematics=kin)
-        a, it = plant.accelerations(q, v, tau, kinematics_ready=plant.elastic)
-        if it > self.max_solver_iterations:
-            self.max_solver_iterations = it
-        return a, power, p_gas, t_load, fric, kin
+        return tau, power, p_gas, t_load, fric
 
     def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
         """dy/dt at (t, y), shape (n,)."""

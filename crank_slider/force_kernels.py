@@ -72,8 +72,8 @@ from .load import Dynamometer, LoadModel, LoadStep, dyno_integral, dyno_torque, 
 __all__ = [
     "STATIONS", "FRICTION_TERMS", "FRICTION_FIELDS", "N_OUT", "OUT_P_GAS", "OUT_T_LOAD",
     "OUT_F_PISTON", "OUT_TORQUES", "OUT_FRICTION", "CompiledForcing", "ForcingNotCompilable",
-    "applied_scalars", "piston_scalars", "compile_forcing", "plant_consts", "kernels",
-    "numba_available",
+    "applied_scalars", "piston_scalars", "assemble_forces", "plant_forces", "gas_scalar",
+    "load_scalar", "compile_forcing", "plant_consts", "kernels", "kernel", "numba_available",
 ]
 
 #: the stations where torques act, the order of ``out[OUT_TORQUES:OUT_TORQUES + 5]``
@@ -247,10 +247,78 @@ def applied_scalars(consts, gas_tab, t, ang_pin, w_pin, v_piston, theta, theta_d
     return piston_scalars(consts, p_gas, t_load, ang_pin, w_pin, v_piston, out)
 
 
+def assemble_forces(consts, scalars, q, v, jz, k_idx, k, c_mat, i_piston, tau, power):
+    """Generalized forces and powers from the scalars: what ``plant.applied_forces`` returns.
+
+    ``tau = springs + damping + jz^T torques`` with ``tau[i_piston] +=
+    f_piston``; ``power`` the power of each force in W in the order of
+    ``dynamics.WORK_NAMES`` (gas, load, the six friction terms, damping).
+
+    Parameters
+    ----------
+    consts : ndarray
+        Constant slots (the piston area is read).
+    scalars : ndarray, shape (N_OUT,)
+        :func:`applied_scalars` or :func:`piston_scalars` at this state.
+    q, v : ndarray, shape (nv,)
+        Joint positions (rad, m) and velocities (rad/s, m/s).
+    jz : ndarray, shape (5, nv)
+        Angular velocity about K of each station per joint velocity
+        (:attr:`StationKinematics.jz`).
+    k_idx : ndarray of int64, shape (nk,)
+        Compliant joints; ``k`` (nk,) their stiffness, N m/rad or N/m.
+    c_mat : ndarray, shape (nv, nv)
+        Structural damping matrix, N m s/rad and N s/m (zeros if rigid).
+    i_piston : int
+        Index of the piston joint.
+    tau : ndarray, shape (nv,)
+        Written: N m and N, gravity excluded.
+    power : ndarray, shape (9,)
+        Written: W.
+    """
+    damping = -(c_mat @ v)
+    tau[:] = damping
+    tau[k_idx] = -k * q[k_idx] + tau[k_idx]
+    tau += jz.T @ scalars[OUT_TORQUES:OUT_FRICTION]
+    v_p = v[i_piston]
+    tau[i_piston] += scalars[OUT_F_PISTON]
+    w = jz @ v
+    o = OUT_FRICTION
+    w_half = 0.5 * (w[_S_J1 - OUT_TORQUES] + w[_S_J2 - OUT_TORQUES])
+    power[0] = -scalars[OUT_P_GAS] * consts[C_AREA] * v_p
+    power[1] = -scalars[OUT_T_LOAD] * w[_S_FLYWHEEL - OUT_TORQUES]
+    power[2] = scalars[o] * v_p
+    power[3] = scalars[o + 1] * v_p
+    power[4] = scalars[o + 2] * v_p
+    power[5] = scalars[o + 3] * w[_S_GEAR - OUT_TORQUES]
+    power[6] = scalars[o + 4] * w_half
+    power[7] = scalars[o + 5] * w_half
+    power[8] = damping @ v
+
+
+def plant_forces(consts, gas_tab, t, q, v, jz, angles, crank_idx, crank_w, k_idx, k, c_mat,
+                 i_piston, scalars, tau, power):
+    """One state's applied forces: :func:`applied_scalars` then :func:`assemble_forces`.
+
+    The rigid crank angle and speed the load reads are ``crank_w @ q[crank_idx]``
+    and ``crank_w @ v[crank_idx]`` (:meth:`CrankSlider.crank_projection`); the
+    crank pin's angle and rate are ``angles[pin]`` and ``jz[pin] @ v``
+    (:meth:`CrankSlider.station_kinematics`). Writes ``scalars`` (N_OUT,),
+    ``tau`` (nv,) and ``power`` (9,); arguments as for those two kernels.
+    """
+    theta = crank_w @ q[crank_idx]
+    theta_dot = crank_w @ v[crank_idx]
+    w_pin = jz[_S_PIN - OUT_TORQUES] @ v
+    applied_scalars(consts, gas_tab, t, angles[_S_PIN - OUT_TORQUES], w_pin, v[i_piston], theta,
+                    theta_dot, scalars)
+    assemble_forces(consts, scalars, q, v, jz, k_idx, k, c_mat, i_piston, tau, power)
+
+
 # The functions compiled together; _friction_terms gets _KERNEL_MATH as its xp.
 _KERNEL_FUNCTIONS = (_friction_terms, _window, _step, _inv_sqrt_speed, _float_maximum,
                      pchip_eval, dyno_integral, dyno_torque, step_fraction, _friction_params,
-                     load_scalar, gas_scalar, piston_scalars, applied_scalars)
+                     load_scalar, gas_scalar, piston_scalars, applied_scalars, assemble_forces,
+                     plant_forces)
 _INLINE = ("_step", "_window", "_inv_sqrt_speed", "_float_maximum", "dyno_integral",
            "dyno_torque", "step_fraction", "_friction_params")
 # The pure-Python kernels' xp: the scalar path's (Python floats, numpy's tanh in
@@ -394,7 +462,7 @@ def plant_consts(params, *, friction: bool = True, area: float | None = None) ->
     ----------
     params : EngineParameters
     friction : bool
-        Friction flag.
+        Friction flag (the friction slots are packed only when it is set).
     area : float, optional
         Piston area in m^2 (default ``params.piston_area``).
     """
@@ -405,7 +473,8 @@ def plant_consts(params, *, friction: bool = True, area: float | None = None) ->
     c[C_BORE] = params.bore
     c[C_JOURNAL] = params.journal_diameter
     c[C_CRANK_RADIUS] = params.crank_radius
-    c[C_FRICTION0:C_STEPS0] = _friction_floats(params.friction)
+    if friction:
+        c[C_FRICTION0:C_STEPS0] = _friction_floats(params.friction)
     c[C_LOAD_KIND] = LOAD_CONSTANT
     return c
 

@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from . import _pin as P
+from . import force_kernels as FK
 from .friction import FrictionComponents, friction_components
 from .model import PlantDescription, Workspace, create_workspace
 from .urdf import ElasticSpec, build_urdf
@@ -79,7 +80,7 @@ class DynamicsSolution:
     residual: float
 
 
-STATIONS = ("gear", "journal1", "journal2", "flywheel", "pin")
+STATIONS = FK.STATIONS  # gear, journal1, journal2, flywheel, pin
 _GEAR, _J1, _J2, _FLYWHEEL, _PIN = range(len(STATIONS))
 
 
@@ -894,8 +895,41 @@ class CrankSlider:
         The one place where each applied force is put where the paper
         applies it (eq. 6-7): gas and the ring and skirt friction on the
         piston; load at the flywheel; valve train at the crank gear;
-        auxiliaries and loaded bearings half at each main journal.
+        auxiliaries and loaded bearings half at each main journal. Computed
+        by :func:`crank_slider.force_kernels.piston_scalars` (compiled when
+        numba is there).
         """
+        _, s, fric = self._force_scalars(kin, v, p_gas, t_load, friction)
+        return fric, float(s[FK.OUT_F_PISTON]), s[FK.OUT_TORQUES:FK.OUT_FRICTION]
+
+    def _force_scalars(self, kin: StationKinematics, v: np.ndarray, p_gas: float,
+                       t_load: float, friction: bool
+                       ) -> tuple[np.ndarray, np.ndarray, FrictionComponents]:
+        """(consts, the kernels' scalars (N_OUT,), friction terms) at one state."""
+        consts, compiled = self._kernel_consts(friction)
+        if compiled:
+            s = FK.kernel("piston_scalars")(consts, float(p_gas), float(t_load),
+                                            float(kin.angles[_PIN]), float(kin.jz[_PIN] @ v),
+                                            float(v[self.i_piston]), np.empty(FK.N_OUT))
+            return consts, s, self._scalars_friction(s, friction)
+        fric, f_piston, torques = self._applied_scalars_python(kin, v, p_gas, t_load, friction)
+        s = np.empty(FK.N_OUT)
+        s[FK.OUT_P_GAS], s[FK.OUT_T_LOAD], s[FK.OUT_F_PISTON] = p_gas, t_load, f_piston
+        s[FK.OUT_TORQUES:FK.OUT_FRICTION] = torques
+        s[FK.OUT_FRICTION:] = list(fric)
+        return consts, s, fric
+
+    @staticmethod
+    def _scalars_friction(s: np.ndarray, friction: bool) -> FrictionComponents:
+        if not friction:
+            return _NO_FRICTION
+        return FrictionComponents(*s[FK.OUT_FRICTION:FK.N_OUT].tolist())
+
+    def _applied_scalars_python(self, kin: StationKinematics, v: np.ndarray, p_gas: float,
+                                t_load: float, friction: bool
+                                ) -> tuple[FrictionComponents, float, np.ndarray]:
+        """:meth:`_applied_scalars` through friction_components (friction parameters
+        the kernels cannot take: numpy floats other than float64)."""
         p = self.params
         v_p = float(v[self.i_piston])
         if friction:
@@ -912,6 +946,46 @@ class CrankSlider:
         torques = np.array([fric.valve_train, half, half, -t_load, 0.0])
         return fric, f_piston, torques
 
+    def _kernel_consts(self, friction: bool) -> tuple[np.ndarray, bool]:
+        """(the force kernels' constant slots of this engine without gas or load, whether
+        the friction compiles); cached. Friction parameters the kernels cannot take
+        (numpy floats other than float64) leave only the area in the slots."""
+        cache = self.__dict__.setdefault("_kernel_consts_cache", {})
+        key = bool(friction)
+        if key not in cache:
+            try:
+                cache[key] = (FK.plant_consts(self.params, friction=key, area=self._area), True)
+            except FK.ForcingNotCompilable:
+                c = np.zeros(FK.N_CONSTS)
+                c[FK.C_AREA] = self._area
+                cache[key] = (c, False)
+        return cache[key]
+
+    def force_arrays(self) -> tuple[np.ndarray, ...]:
+        """What the force kernels read of the plant besides the state (cached).
+
+        Returns
+        -------
+        k_idx : ndarray of int64, shape (nk,)
+            Compliant joints (``elastic_joint_indices``).
+        k : ndarray, shape (nk,)
+            Their stiffness, N m/rad or N/m.
+        c_mat : ndarray, shape (nv, nv)
+            Structural damping matrix, N m s/rad and N s/m (zeros if rigid).
+        crank_idx, crank_w : ndarray, shape (nc,)
+            :meth:`crank_projection` (int64 indices, float weights).
+        """
+        arrays = self.__dict__.get("_force_arrays")
+        if arrays is None:
+            c_idx, c_w = self.crank_projection()
+            c_mat = self._damping if self._damping is not None else np.zeros((self.nv, self.nv))
+            arrays = tuple(np.ascontiguousarray(a) for a in (
+                np.asarray(self.elastic_joint_indices, dtype=np.int64),
+                np.asarray(self.joint_stiffness, dtype=float), np.asarray(c_mat, dtype=float),
+                np.asarray(c_idx, dtype=np.int64), np.asarray(c_w, dtype=float)))
+            self._force_arrays = arrays
+        return arrays
+
     def _elastic_forces(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(spring, damping) generalized forces, shape (nv,) each (zeros if rigid)."""
         springs = np.zeros(self.nv)
@@ -927,7 +1001,10 @@ class CrankSlider:
         """Generalized forces and the power of each force: the right-hand side's inputs.
 
         The fast companion of :meth:`generalized_forces` (same forces, no
-        per-part vectors).
+        per-part vectors), through the force kernels
+        (:func:`~crank_slider.force_kernels.piston_scalars` and
+        :func:`~crank_slider.force_kernels.assemble_forces`, compiled when
+        numba is there).
 
         Parameters
         ----------
@@ -953,18 +1030,24 @@ class CrankSlider:
         fric : FrictionComponents
         """
         kin = self.station_kinematics(q) if kinematics is None else kinematics
-        fric, f_piston, torques = self._applied_scalars(kin, v, p_gas, t_load, friction)
-        springs, damping = self._elastic_forces(q, v)
-        tau = springs + damping + kin.jz.T @ torques
-        tau[self.i_piston] += f_piston
-        w = kin.jz @ v
-        v_p = float(v[self.i_piston])
-        w_half = 0.5 * (w[_J1] + w[_J2])
-        power = np.array([-p_gas * self._area * v_p, -t_load * w[_FLYWHEEL],
-                          fric.ring_boundary * v_p, fric.ring_viscous * v_p, fric.skirt * v_p,
-                          fric.valve_train * w[_GEAR], fric.auxiliaries * w_half,
-                          fric.loaded_bearings * w_half, float(damping @ v)])
+        consts, s, fric = self._force_scalars(kin, v, p_gas, t_load, friction)
+        tau, power = self.assemble_forces(q, v, kin, s, consts)
         return tau, power, fric
+
+    def assemble_forces(self, q: np.ndarray, v: np.ndarray, kin: StationKinematics,
+                        scalars: np.ndarray, consts: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray]:
+        """(tau (nv,), power (9,)) from the force kernels' scalars at one state
+        (:func:`crank_slider.force_kernels.assemble_forces`; ``consts`` gives the
+        piston area)."""
+        k_idx, k, c_mat, _, _ = self.force_arrays()
+        tau = np.empty(self.nv)
+        power = np.empty(9)
+        FK.kernel("assemble_forces")(consts, scalars, np.ascontiguousarray(q, dtype=float),
+                                     np.ascontiguousarray(v, dtype=float),
+                                     np.ascontiguousarray(kin.jz), k_idx, k, c_mat,
+                                     self.i_piston, tau, power)
+        return tau, power
 
     def generalized_forces(self, q: np.ndarray, v: np.ndarray, p_gas: float, t_load: float,
                            *, friction: bool = True,
