@@ -30,6 +30,7 @@ from .force_kernels import (
     N_OUT,
     OUT_P_GAS,
     OUT_T_LOAD,
+    STATIONS,
     ForcingNotCompilable,
     compile_forcing,
     kernel,
@@ -143,6 +144,14 @@ class PlantODE:
             self.compiled_reason = None
             self._force_arrays = plant.force_arrays()
             self._plant_forces = kernel("plant_forces")
+            # compile now (or load numba's cache), not inside a run's wall-time budget:
+            # one call with the argument types evaluate() passes
+            k_idx, k, c_mat, c_idx, c_w = self._force_arrays
+            self._plant_forces(self._compiled.consts, self._compiled.gas_tab, 0.0,
+                               np.zeros(self.nq), np.zeros(self.nv),
+                               np.zeros((len(STATIONS), self.nv)), np.zeros(len(STATIONS)),
+                               c_idx, c_w, k_idx, k, c_mat, plant.i_piston, np.empty(N_OUT),
+                               np.empty(self.nv), np.empty(self.nw))
 
     # ------------------------------------------------------------ bookkeeping
     def start(self) -> None:

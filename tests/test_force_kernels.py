@@ -336,6 +336,7 @@ def test_without_numba_the_python_kernels_run(rigid, monkeypatch):
     forcing = FORCINGS["steps on dyno"]()
     states = _plant_states(rigid, 5)
     with_numba = [PlantODE(rigid, forcing).evaluate(t, q, v)[:2] for t, q, v in states]
+    tau_numba = [rigid.applied_forces(q, v, 2e6, 5.0)[0] for _, q, v in states]
     monkeypatch.setattr(fk, "_COMPILED", None)
     monkeypatch.setattr(fk, "_NUMBA_ERROR", "No module named 'numba'")
     assert fk.kernels() is None and not fk.numba_available()
@@ -347,6 +348,10 @@ def test_without_numba_the_python_kernels_run(rigid, monkeypatch):
         np.testing.assert_allclose(a, a_ref, rtol=1e-12, atol=1e-12 * np.max(np.abs(a_ref)))
         np.testing.assert_allclose(power, p_ref, rtol=1e-12,
                                    atol=1e-12 * np.max(np.abs(p_ref)))
+    for (_, q, v), tau_ref in zip(states, tau_numba, strict=True):
+        tau = rigid.applied_forces(q, v, 2e6, 5.0)[0]
+        np.testing.assert_allclose(tau, tau_ref, rtol=1e-12,
+                                   atol=1e-12 * np.max(np.abs(tau_ref)))
 
 
 def test_layout_constants():
