@@ -28,7 +28,11 @@ constant load):
   ``PlantODE.evaluate`` calls it;
 
 and the whole ``evaluate`` (kinematics, forces, accelerations) with each,
-wall and CPU time (best of `repeat`), ratios python / kernel.
+wall and CPU time (best of `repeat`), ratios python / kernel. A third table
+runs ``simulate`` with its defaults (1432 rpm, firing, friction, load 12 N m)
+with the kernel and with the baseline force part swapped in (best of three,
+wall and CPU real-time factors): one cycle for the rigid plant, 90 deg for
+the elastic ones (``--simulate`` off with ``--no-simulate``).
 
 Run as ``python benchmarks/bench_forces.py [--repeat N]``.
 """
@@ -251,10 +255,66 @@ def bench_rhs(repeat: int) -> list[tuple]:
     return rows
 
 
+def _simulate_rtf(plant, span: float, python_forces: bool, runs: int = 3
+                  ) -> tuple[float, float, int]:
+    """(wall, CPU real-time factor, right-hand sides) of ``simulate`` with its defaults,
+    best of `runs`; ``python_forces``: the baseline force part in place of the kernel."""
+    import time
+    from unittest import mock
+
+    from crank_slider import dynamics
+    from crank_slider import simulate as run
+    from crank_slider.force_kernels import ForcingNotCompilable
+
+    def no_kernel(plant, forcing):
+        raise ForcingNotCompilable("benchmark baseline")
+
+    def baseline_forces(self, t, q, v, kin):
+        f = self.forcing
+        c_idx, c_w = self.plant.crank_projection()
+        p_gas = f.pressure(float(kin.angles[-1]))
+        t_load = f.load_torque(t, float(c_w @ q[c_idx]), float(c_w @ v[c_idx]))
+        tau, power = _python_force_part(self.plant, f, t, q, v, kin)
+        return tau, power, p_gas, t_load, None
+
+    best = (0.0, 0.0, 0)
+    for _ in range(runs):
+        with mock.patch.object(dynamics, "compile_forcing",
+                               no_kernel if python_forces else dynamics.compile_forcing), \
+                mock.patch.object(dynamics.PlantODE, "_python_forces",
+                                  baseline_forces if python_forces
+                                  else dynamics.PlantODE._python_forces):
+            w0, c0 = time.perf_counter(), time.process_time()
+            res = run(plant, (0.0, span), theta_dot0=150.0, load=12.0)
+            wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+        if not res.success:
+            raise RuntimeError(res.message)
+        rtf = (span / wall, span / cpu, int(res.stats.get("nfev", 0)))
+        best = max(best, rtf)
+    return best
+
+
+def bench_simulate() -> list[tuple]:
+    from crank_slider import CrankSlider, EngineParameters
+
+    params = EngineParameters()
+    cycle = 4.0 * math.pi / 150.0
+    rows = []
+    for label, kw, span in (("rigid", {"elastic": False}, cycle),
+                            ("elastic", {}, cycle / 8), ("modal", {"reduction": "modal"},
+                                                         cycle / 8)):
+        plant = CrankSlider(params, **kw)
+        rows.append((label, span, _simulate_rtf(plant, span, True),
+                     _simulate_rtf(plant, span, False)))
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5, help="timing repeats (best is kept)")
-    repeat = parser.parse_args().repeat
+    parser.add_argument("--no-simulate", action="store_true", help="skip the simulate table")
+    args = parser.parse_args()
+    repeat = args.repeat
 
     wiebe = WiebeDieselPressure()
     deg = np.arange(0.0, 720.0, 0.5)
@@ -289,6 +349,16 @@ def main() -> None:
               f"   [{f_py[1]:.1f} / {f_k[1]:.1f}; {e_py[1]:.1f} / {e_k[1]:.1f}]")
     print("forces: the force part of PlantODE.evaluate per call; evaluate: the whole call;"
           " max dev = largest |kernel - python| / max |python| of tau and power")
+    if args.no_simulate:
+        return
+    print()
+    print(f"{'plant':8s} {'span s':>8s} {'python RTF wall/CPU':>20s} {'kernel RTF wall/CPU':>20s}"
+          f" {'ratio wall/CPU':>15s} {'nfev py/kernel':>15s}")
+    for label, span, (pw, pc, pn), (kw_, kc, kn) in bench_simulate():
+        print(f"{label:8s} {span:8.4f} {pw:9.4f} / {pc:8.4f} {kw_:9.4f} / {kc:8.4f}"
+              f" {kw_ / pw:7.2f} / {kc / pc:5.2f} {pn:7d} / {kn:6d}")
+    print("simulate(plant, (0, span), theta_dot0=150, load=12) with its defaults, best of 3;"
+          " RTF = simulated / wall (CPU) time")
 
 
 if __name__ == "__main__":
