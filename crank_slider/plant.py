@@ -954,11 +954,12 @@ class CrankSlider:
         key = bool(friction)
         if key not in cache:
             try:
-                cache[key] = (FK.plant_consts(self.params, friction=key, area=self._area), True)
+                c, ok = FK.plant_consts(self.params, friction=key, area=self._area), True
             except FK.ForcingNotCompilable:
-                c = np.zeros(FK.N_CONSTS)
+                c, ok = np.zeros(FK.N_CONSTS), False
                 c[FK.C_AREA] = self._area
-                cache[key] = (c, False)
+            c.setflags(write=False)  # read-only, as CompiledForcing.consts: one signature
+            cache[key] = (c, ok)
         return cache[key]
 
     def force_arrays(self) -> tuple[np.ndarray, ...]:
