@@ -14,7 +14,11 @@ same way, without touching :func:`~crank_slider.simulate.simulate`.
 
 Each state's kinematics is computed once (:meth:`CrankSlider.station_kinematics`)
 and shared by the gas pressure's crank angle, the forces and the works;
-Pinocchio's ``constraintDynamics`` gives the accelerations.
+Pinocchio's ``constraintDynamics`` gives the accelerations. The forces (gas,
+load, friction, springs, damping and their powers) are one compiled call of
+:func:`crank_slider.force_kernels.plant_forces` when the forcing packs
+(:func:`~crank_slider.force_kernels.compile_forcing`), else the forcing's Python
+callables and :meth:`CrankSlider.applied_forces`.
 """
 
 from __future__ import annotations

@@ -264,6 +264,19 @@ def test_float32_friction_parameters_do_not_compile(rigid):
         fk.compile_forcing(plant, Forcing(WIEBE, PCC, 0.0, True))
     # without friction nothing of the parameters is read: it compiles
     fk.compile_forcing(plant, Forcing(WIEBE, PCC, 0.0, False))
+    # the plant's own forces take friction_components then (its numpy path for
+    # such fields): the friction returned is friction_components' at that state
+    from crank_slider.friction import friction_components
+
+    q, v = plant.initial_state(2.0 * math.pi + 0.2, 150.0)
+    kin = plant.station_kinematics(q)
+    fric = plant.applied_forces(q, v, 3e6, 0.0, kinematics=kin)[2]
+    ref = friction_components(params.friction, bore=params.bore,
+                              journal_diameter=params.journal_diameter,
+                              crank_radius=params.crank_radius, theta=float(kin.angles[-1]),
+                              theta_dot=float(kin.jz[-1] @ v),
+                              piston_velocity=float(v[plant.i_piston]), pressure=3e6)
+    assert tuple(fric) == tuple(ref)  # the same call: identical floats
 
 
 @pytest.fixture(scope="module")
