@@ -72,8 +72,9 @@ from .load import Dynamometer, LoadModel, LoadStep, dyno_integral, dyno_torque, 
 __all__ = [
     "STATIONS", "FRICTION_TERMS", "FRICTION_FIELDS", "N_OUT", "OUT_P_GAS", "OUT_T_LOAD",
     "OUT_F_PISTON", "OUT_TORQUES", "OUT_FRICTION", "CompiledForcing", "ForcingNotCompilable",
-    "applied_scalars", "piston_scalars", "assemble_forces", "plant_forces", "gas_scalar",
-    "load_scalar", "compile_forcing", "plant_consts", "kernels", "kernel", "numba_available",
+    "applied_scalars", "piston_scalars", "assemble_forces", "force_powers", "plant_forces",
+    "gas_scalar", "load_scalar", "compile_forcing", "plant_consts", "kernels", "kernel",
+    "numba_available",
 ]
 
 #: the stations where torques act, the order of ``out[OUT_TORQUES:OUT_TORQUES + 5]``
@@ -280,20 +281,40 @@ def assemble_forces(consts, scalars, q, v, jz, k_idx, k, c_mat, i_piston, tau, p
     tau[:] = damping
     tau[k_idx] = -k * q[k_idx] + tau[k_idx]
     tau += jz.T @ scalars[OUT_TORQUES:OUT_FRICTION]
-    v_p = v[i_piston]
     tau[i_piston] += scalars[OUT_F_PISTON]
     w = jz @ v
+    force_powers(consts, scalars, v[i_piston], w, damping @ v, power)
+
+
+def force_powers(consts, scalars, v_piston, w_st, p_damping, power):
+    """The power of each applied force in W, in the order of ``dynamics.WORK_NAMES``.
+
+    Parameters
+    ----------
+    consts : ndarray
+        Constant slots (the piston area is read).
+    scalars : ndarray, shape (N_OUT,)
+        :func:`applied_scalars` at this state.
+    v_piston : float
+        Piston velocity along I, m/s.
+    w_st : ndarray, shape (5,)
+        Angular velocity about K of the stations (STATIONS order), rad/s.
+    p_damping : float
+        Power of the structural damping, W (``damping @ v``).
+    power : ndarray, shape (9,)
+        Written: gas, load, the six friction terms, damping.
+    """
     o = OUT_FRICTION
-    w_half = 0.5 * (w[_S_J1 - OUT_TORQUES] + w[_S_J2 - OUT_TORQUES])
-    power[0] = -scalars[OUT_P_GAS] * consts[C_AREA] * v_p
-    power[1] = -scalars[OUT_T_LOAD] * w[_S_FLYWHEEL - OUT_TORQUES]
-    power[2] = scalars[o] * v_p
-    power[3] = scalars[o + 1] * v_p
-    power[4] = scalars[o + 2] * v_p
-    power[5] = scalars[o + 3] * w[_S_GEAR - OUT_TORQUES]
+    w_half = 0.5 * (w_st[_S_J1 - OUT_TORQUES] + w_st[_S_J2 - OUT_TORQUES])
+    power[0] = -scalars[OUT_P_GAS] * consts[C_AREA] * v_piston
+    power[1] = -scalars[OUT_T_LOAD] * w_st[_S_FLYWHEEL - OUT_TORQUES]
+    power[2] = scalars[o] * v_piston
+    power[3] = scalars[o + 1] * v_piston
+    power[4] = scalars[o + 2] * v_piston
+    power[5] = scalars[o + 3] * w_st[_S_GEAR - OUT_TORQUES]
     power[6] = scalars[o + 4] * w_half
     power[7] = scalars[o + 5] * w_half
-    power[8] = damping @ v
+    power[8] = p_damping
 
 
 def plant_forces(consts, gas_tab, t, q, v, jz, angles, crank_idx, crank_w, k_idx, k, c_mat,
@@ -317,8 +338,8 @@ def plant_forces(consts, gas_tab, t, q, v, jz, angles, crank_idx, crank_w, k_idx
 # The functions compiled together; _friction_terms gets _KERNEL_MATH as its xp.
 _KERNEL_FUNCTIONS = (_friction_terms, _window, _step, _inv_sqrt_speed, _float_maximum,
                      pchip_eval, dyno_integral, dyno_torque, step_fraction, _friction_params,
-                     load_scalar, gas_scalar, piston_scalars, applied_scalars, assemble_forces,
-                     plant_forces)
+                     load_scalar, gas_scalar, piston_scalars, applied_scalars, force_powers,
+                     assemble_forces, plant_forces)
 _INLINE = ("_step", "_window", "_inv_sqrt_speed", "_float_maximum", "dyno_integral",
            "dyno_torque", "step_fraction", "_friction_params")
 # The pure-Python kernels' xp: the scalar path's (Python floats, numpy's tanh in
