@@ -235,10 +235,10 @@ def test_stiffened_joints_recover_rigid_motion():
 @pytest.mark.slow
 def test_firing_1432_rpm_elastic_signals():
     # one firing cycle at 1432 rpm: the elastic part of y1 and of its
-    # acceleration (Fig. 14's cause); measured at 0.5 % modal damping:
-    # |y1 - theta| up to 1.34 mrad, elastic acceleration amplitude
-    # 1150 rad/s^2 against 1300 rad/s^2 of theta_ddot (ratio 0.88), q1 1.11,
-    # q2 1.11, q3 0.13 mrad
+    # acceleration (Fig. 14's cause); measured at 0.5 % modal damping
+    # (after issue 12 item 5, default start): |y1 - theta| up to 1.34 mrad,
+    # elastic acceleration amplitude 1060 rad/s^2 against 1290 rad/s^2 of
+    # theta_ddot (ratio 0.82), q1 1.11, q2 1.34, q3 0.12 mrad
     plant = CrankSlider(P0)
     r = simulate(plant, (0.0, 4 * math.pi / 150.0), theta_dot0=150.0, load=31.0,
                  output_step_deg=0.25)
