@@ -27,7 +27,12 @@ pad, the half disk of diameter ``web_width`` beyond the pin axis
 0`` of the journal-diameter disk on the shaft axis, which joins the plate to
 the counterweight box (``-(offset + radial length) < x < -offset``). The
 pin's and the journal's sections inside the web thickness lie within this
-outline (``web_width >= d_p, d_j``), so they add nothing.
+outline (``web_width >= d_p, d_j``, which the parameters enforce, and
+``counterweight_width >= d_j``), so they add nothing. A gear or flywheel
+thick enough to reach into its journal (``overhang < (disk thickness +
+journal_length) / 2``), or a counterweight narrower than the journal, would
+have that overlap counted twice; the default engine is clear of both (by
+15 mm at the gear, 5 mm at the flywheel, 45 mm at the counterweight).
 
 Crank frame: z along the shaft axis (K), x along the throw towards the crank
 pin, y = z x x. Main bearing 1 is at the origin.

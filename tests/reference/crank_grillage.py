@@ -51,7 +51,8 @@ Sections:
 Rotary inertia per length: ``rho I`` for the bending-slope rotation, the polar
 mass moment for the torsion rotation.
 
-Rigid bodies (gear disk, flywheel disk, two counterweight boxes) are attached
+Rigid bodies (gear disk, flywheel disk, two counterweight boxes, the webs'
+tip pads and necks: circular strips integrated by quadrature) are attached
 rigidly to a node with an offset ``c = (cx, 0, 0)``.  Their centre moves
 ``w_c = w + cx theta_z`` and, with the inertia tensor about their own centre
 ``diag(Ixx, Iyy, Izz)`` and angular velocity ``(theta_x', 0, theta_z')``,
