@@ -23,6 +23,10 @@ __all__ = [
     "init_constraint_dynamics",
     "proximal_settings",
     "constraint_dynamics",
+    "constraint_cholesky_inverse",
+    "closure_state_from_constraint_datas",
+    "kinetic_energy_from_factorised",
+    "potential_energy_from_data",
     "forward_kinematics",
     "update_frames",
     "frame_placement",
@@ -120,6 +124,45 @@ def proximal_settings(accuracy: float, mu: float, max_iter: int) -> pin.Proximal
 def constraint_dynamics(model, data, q, v, tau, cmodels, cdatas, prox) -> np.ndarray:
     """Constrained forward dynamics; forces in ``data.lambda_c``."""
     return pin.constraintDynamics(model, data, q, v, tau, cmodels, cdatas, prox)
+
+
+def constraint_cholesky_inverse(data) -> np.ndarray:
+    """Inverse of the KKT matrix [[-(mu I), J], [J^T, M]] factorised by the last
+    :func:`constraint_dynamics` (``data.constraint_chol``), constraint rows
+    first: shape (nc + nv, nc + nv); its (nv, nv) block is the constrained
+    inverse mass matrix."""
+    return np.asarray(data.constraint_chol.inverse())
+
+
+def closure_state_from_constraint_datas(model, data, cmodels, cdatas
+                                        ) -> tuple[np.ndarray, np.ndarray]:
+    """(position errors (rows,) in m, Jacobian (rows, nv)) of the closures, read from
+    the constraint datas that the last :func:`constraint_dynamics` computed.
+
+    The errors are each closure's ``c1Mc2`` translation (the second point
+    relative to the first, in the first point's frame); Pinocchio's
+    constraint Jacobian is the derivative of the first point relative to the
+    second, so it is negated here: the same rows as the plant's
+    ``closure_jacobian`` (checked to 1e-15 in tests/test_fullspeed.py).
+    """
+    res = np.concatenate([np.asarray(cd.c1Mc2.translation) for cd in cdatas])
+    jac = -np.asarray(pin.getConstraintsJacobian(model, data, cmodels, cdatas))
+    return res, jac
+
+
+def kinetic_energy_from_factorised(data, v) -> float:
+    """v^T M v / 2 in J with the mass matrix the last :func:`constraint_dynamics`
+    computed (``data.M``; only its upper triangle is the matrix: the lower one
+    holds stale values), summed over the upper triangle by a compiled loop."""
+    from ._kinematics import upper_half_quadratic_form
+
+    return upper_half_quadratic_form(np.asarray(data.M), v)
+
+
+def potential_energy_from_data(model, data) -> float:
+    """Gravity potential energy in J from the joint placements already in ``data``
+    (after :func:`constraint_dynamics` or :func:`forward_kinematics`)."""
+    return float(pin.computePotentialEnergy(model, data))
 
 
 def forward_kinematics(model, data, q, v=None, a=None) -> None:

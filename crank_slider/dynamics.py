@@ -119,6 +119,13 @@ class PlantODE:
         self._k = plant.joint_stiffness
         self._c = plant.damping_matrix() if plant.elastic else None
         self._crank_idx, self._crank_w = plant.crank_projection()
+        # the full lumped plant reads its stations from the compiled chain
+        # (data untouched: constraintDynamics runs its own kinematics); a
+        # reduced plant's KKT solve reads the Pinocchio pass from data
+        self._fill_data = plant.basis is not None
+        # only a LoadModel reads the crank state: skip the projections otherwise
+        self._load_reads_state = isinstance(forcing.load, LoadModel)
+        self._jac_buf = None
 
     # ------------------------------------------------------------ bookkeeping
     def start(self) -> None:
@@ -151,14 +158,17 @@ class PlantODE:
         force in W (order of ``WORK_NAMES``), ``p_gas`` Pa, ``t_load`` N m.
         """
         plant = self.plant
-        kin = plant.station_kinematics(q)
+        kin = plant.station_kinematics(q, fill_data=self._fill_data)
         f = self.forcing
         p_gas = f.pressure(float(kin.angles[-1])) if f.gas is not None else 0.0
-        t_load = f.load_torque(t, float(self._crank_w @ q[self._crank_idx]),
-                               float(self._crank_w @ v[self._crank_idx]))
+        if self._load_reads_state:
+            t_load = f.load_torque(t, float(self._crank_w @ q[self._crank_idx]),
+                                   float(self._crank_w @ v[self._crank_idx]))
+        else:
+            t_load = f.load_torque(t)
         tau, power, fric = plant.applied_forces(q, v, p_gas, t_load, friction=f.friction,
                                                 kinematics=kin)
-        a, it = plant.accelerations(q, v, tau, kinematics_ready=plant.elastic)
+        a, it = plant.accelerations(q, v, tau, kinematics_ready=self._fill_data)
         if it > self.max_solver_iterations:
             self.max_solver_iterations = it
         return a, power, p_gas, t_load, fric, kin
@@ -193,7 +203,7 @@ class PlantODE:
         j = np.zeros((self.n, self.n))
         j[np.arange(nq), nq + np.arange(nv)] = 1.0
         if self._c is not None:
-            a_inv = self.plant.constrained_inverse_mass(q)
+            a_inv = self.plant._kkt_inverse_mass(q)
             j[nq:nq + nv, self._k_idx] = -a_inv[:, self._k_idx] * self._k
             j[nq:nq + nv, nq:nq + nv] = -a_inv @ self._c
         return j

@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from . import _pin as P
+from ._kinematics import StationChain, compiled_kernel
 from .friction import FrictionComponents, friction_components
 from .model import PlantDescription, Workspace, create_workspace
 from .urdf import ElasticSpec, build_urdf
@@ -235,6 +236,10 @@ class CrankSlider:
                     self._station_support[k, jm.idx_v:jm.idx_v + jm.nv] = 1.0
         self._rigid_jz = np.zeros((len(STATIONS), self.nv))
         self._rigid_jz[:, self.i_crank] = 1.0
+        # the stations' chain as flat tables for the compiled kinematics
+        # (station_kinematics(q, fill_data=False)); None for the rigid plant
+        self._chain = (StationChain(m, self._station_ids, self._station_support, self.i_crank)
+                       if self.elastic else None)
 
         # closure at the gudgeon pin: piston frame (I, J, K) vs the rod's small end
         kp, kd = baumgarte
@@ -583,39 +588,69 @@ class CrankSlider:
         ``piston_position`` (m), ``piston_velocity`` (m/s). ``kinematics``:
         the state's :meth:`station_kinematics`, if already computed.
         """
-        out = {"piston_position": float(q[self.i_piston]),
-               "piston_velocity": float(v[self.i_piston])}
         if not self.elastic:
-            out.update(theta=float(q[self.i_crank]), theta_dot=float(v[self.i_crank]),
-                       theta_ddot=float(a[self.i_crank]))
-            for k, val in zip(("y1", "y2", "y3"), (q[self.i_crank], q[self.i_crank], 0.0),
-                              strict=True):
-                out[k] = float(val)
-            for k, val in zip(("y1_dot", "y2_dot", "y3_dot"),
-                              (v[self.i_crank], v[self.i_crank], 0.0), strict=True):
-                out[k] = float(val)
-            out["y1_ddot"] = out["y2_ddot"] = float(a[self.i_crank])
-            out["y3_ddot"] = 0.0
+            rows = self.observe_rows(q[None], v[None], a[None])
+        else:
+            kin = self.station_kinematics(q) if kinematics is None else kinematics
+            acc = self.station_accelerations(q, v, a)
+            rows = self.observe_rows(q[None], v[None], a[None], kin.angles[None],
+                                     (kin.jz @ v)[None],
+                                     np.array([[acc[n] for n in STATIONS]]))
+        return {k: float(val[0]) for k, val in rows.items()}
+
+    def observe_rows(self, q: np.ndarray, v: np.ndarray, a: np.ndarray,
+                     angles: np.ndarray | None = None, rates: np.ndarray | None = None,
+                     accelerations: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """:meth:`observe` for n states at once (the one definition of its quantities).
+
+        Parameters
+        ----------
+        q, v, a : ndarray, shape (n, nq), (n, nv), (n, nv)
+            Joint positions, velocities, accelerations (rad, m and rates).
+        angles, rates, accelerations : ndarray, shape (n, len(STATIONS)), optional
+            The stations' rotation (rad), angular velocity (rad/s) and angular
+            acceleration (rad/s^2) about K (rows of
+            :meth:`station_kinematics`, ``jz @ v`` and
+            :meth:`station_accelerations`); needed for the elastic plant.
+
+        Returns
+        -------
+        dict of str -> ndarray, shape (n,)
+            The keys of :meth:`observe`.
+        """
+        out = {"piston_position": q[:, self.i_piston].astype(float),
+               "piston_velocity": v[:, self.i_piston].astype(float)}
+        if not self.elastic:
+            ic = self.i_crank
+            th, thd, thdd = q[:, ic], v[:, ic], a[:, ic]
+            out.update(theta=th.astype(float), theta_dot=thd.astype(float),
+                       theta_ddot=thdd.astype(float))
+            zero = np.zeros(q.shape[0])
+            for k, val in zip(("y1", "y2", "y3"), (th, th, zero), strict=True):
+                out[k] = val.astype(float)
+            for k, val in zip(("y1_dot", "y2_dot", "y3_dot"), (thd, thd, zero), strict=True):
+                out[k] = val.astype(float)
+            out["y1_ddot"] = thdd.astype(float)
+            out["y2_ddot"] = thdd.astype(float)
+            out["y3_ddot"] = zero.copy()
             return out
-        md = self._modes
-        dofs = md.dofs
-        x, xd, xdd = q[dofs], v[dofs], a[dofs]
-        out["theta"] = float(self._p_theta @ x)
-        out["theta_dot"] = float(self._p_theta @ xd)
-        out["theta_ddot"] = float(self._p_theta @ xdd)
+        dofs = self._modes.dofs
+        x, xd, xdd = q[:, dofs], v[:, dofs], a[:, dofs]
+        out["theta"] = x @ self._p_theta
+        out["theta_dot"] = xd @ self._p_theta
+        out["theta_ddot"] = xdd @ self._p_theta
+        pm = self._p_modes[:self.n_output_modes]
+        mq, mqd = x @ pm.T, xd @ pm.T
         for i in range(self.n_output_modes):
-            out[f"q{i + 1}"] = float(self._p_modes[i] @ x)
-            out[f"q{i + 1}_dot"] = float(self._p_modes[i] @ xd)
-        kin = self.station_kinematics(q) if kinematics is None else kinematics
-        ang = kin.angles
-        rates = kin.jz @ v
-        out["y1"], out["y2"] = float(ang[_GEAR]), float(ang[_FLYWHEEL])
-        out["y3"] = float(ang[_GEAR] - ang[_J1])
-        out["y1_dot"], out["y2_dot"] = float(rates[_GEAR]), float(rates[_FLYWHEEL])
-        out["y3_dot"] = float(rates[_GEAR] - rates[_J1])
-        acc = self.station_accelerations(q, v, a)
-        out["y1_ddot"], out["y2_ddot"] = acc["gear"], acc["flywheel"]
-        out["y3_ddot"] = acc["gear"] - acc["journal1"]
+            out[f"q{i + 1}"] = mq[:, i].copy()
+            out[f"q{i + 1}_dot"] = mqd[:, i].copy()
+        ang, rates, acc = angles, rates, accelerations
+        out["y1"], out["y2"] = ang[:, _GEAR].copy(), ang[:, _FLYWHEEL].copy()
+        out["y3"] = ang[:, _GEAR] - ang[:, _J1]
+        out["y1_dot"], out["y2_dot"] = rates[:, _GEAR].copy(), rates[:, _FLYWHEEL].copy()
+        out["y3_dot"] = rates[:, _GEAR] - rates[:, _J1]
+        out["y1_ddot"], out["y2_ddot"] = acc[:, _GEAR].copy(), acc[:, _FLYWHEEL].copy()
+        out["y3_ddot"] = acc[:, _GEAR] - acc[:, _J1]
         return out
 
     def _closure_from_frames(self, jacobian: bool) -> tuple[np.ndarray, np.ndarray | None]:
@@ -847,7 +882,8 @@ class CrankSlider:
                 for name, fid in self.station_frames.items()}
 
     # ------------------------------------------------------------------ forces
-    def station_kinematics(self, q: np.ndarray) -> StationKinematics:
+    def station_kinematics(self, q: np.ndarray, *, fill_data: bool = True
+                           ) -> StationKinematics:
         """One kinematics pass at ``q``: the stations' angles and angular-velocity rows.
 
         Runs Pinocchio's kinematics and joint Jacobians once; the forces, the
@@ -859,10 +895,19 @@ class CrankSlider:
         ----------
         q : ndarray, shape (nq,)
             Joint positions (rad, m).
+        fill_data : bool
+            True (default): the Pinocchio pass, ``data`` holds it afterwards.
+            False: the same numbers (to round-off) from a compiled pass over
+            the crankshaft chain alone (:mod:`crank_slider._kinematics`),
+            ``data`` untouched; 6-7 times cheaper (17-40 us against 110-230
+            us a call on the project's 2-core machines). Where numba is
+            missing, the Pinocchio pass either way.
         """
         if not self.elastic:
             th = float(q[self.i_crank])
             return StationKinematics(self._rigid_jz, np.full(len(STATIONS), th))
+        if not fill_data and compiled_kernel() is not None:
+            return StationKinematics(*self._chain.evaluate(q))
         m, d = self.model, self.data
         P.joint_jacobians(m, d, q)
         # a station's angular velocity (world axes) is the sum of the world
@@ -1053,6 +1098,27 @@ class CrankSlider:
         schur = g @ mi_gt
         mi = sla.cho_solve(c, np.eye(self.nv))
         return mi - mi_gt @ np.linalg.solve(schur, mi_gt.T)
+
+    def _kkt_inverse_mass(self, q: np.ndarray) -> np.ndarray:
+        """:meth:`constrained_inverse_mass` of the full plant from Pinocchio's own
+        factorisation of the closures' KKT matrix (one ``constraintDynamics`` at
+        q, then the inverse of ``data.constraint_chol``; its constraint block
+        comes first), shape (nv, nv).
+
+        Differs from the exact A by the solver's regularisation mu (1e-9):
+        2.9e-11 of max |A| at 63 deg; 3.6 times cheaper (0.72 against 2.6 ms
+        a call, same process, one BLAS thread). For the modal Jacobian, where
+        that difference is far below the Jacobian's own approximation.
+        Overwrites ``data`` (the next right-hand side recomputes it).
+        """
+        if self.basis is not None:
+            return self.constrained_inverse_mass(q)
+        zero = np.zeros(self.nv)
+        P.constraint_dynamics(self.model, self.data, q, zero, zero, self.constraint_models,
+                              self.constraint_datas, self.prox)
+        kinv = P.constraint_cholesky_inverse(self.data)
+        nc = kinv.shape[0] - self.nv
+        return kinv[nc:, nc:]
 
     def crank_projection(self) -> tuple[np.ndarray, np.ndarray]:
         """(indices, weights) with theta = weights @ q[indices] (rad), the rigid crank angle.

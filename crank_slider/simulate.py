@@ -736,69 +736,108 @@ def _sensor_signals(plant, q: np.ndarray) -> dict:
     n = q.shape[0]
     out = {k: np.zeros(n) for k in ("y1", "y2", "y3", "throw_angle")}
     for i in range(n):
-        ang = plant.station_kinematics(q[i]).angles  # gear, journal1, journal2, flywheel, pin
+        # gear, journal1, journal2, flywheel, pin
+        ang = plant.station_kinematics(q[i], fill_data=False).angles
         out["y1"][i], out["y2"][i], out["y3"][i] = ang[0], ang[3], ang[0] - ang[1]
         out["throw_angle"][i] = ang[4]
     return out
 
 
 def _signals(plant, t, qs, vs, gas_model, pcc, load_fn, load_const, friction) -> dict:
-    """Every signal at the samples: per sample one kinematics pass (with the joint
-    Jacobians) shared by forces, sensors, closure residual and the rigid
-    direction, one constrained-dynamics call and one acceleration pass."""
+    """Every signal at the samples.
+
+    Per sample: the stations' kinematics (the compiled chain for the full
+    lumped plant), the forces, one constrained-dynamics call, whose
+    factorisation and constraint datas then give the closure residual, the
+    closure Jacobian (hence the rigid direction) and the energies without
+    another kinematics pass, and the stations' angular accelerations (the
+    compiled chain again). The algebra that follows (modal coordinates,
+    sensors, torques on the crank rotation) runs over all samples at once
+    (:meth:`CrankSlider.observe_rows`). A reduced plant takes the Pinocchio
+    pass (its KKT solve reads it from ``data``).
+    """
     from . import _pin as P
+    from .plant import STATIONS
 
     n = t.size
-    names = ["theta", "theta_dot", "theta_ddot", "piston_position", "piston_velocity", "p_gas",
-             "gas_torque", "load_torque", "T_f", "kinetic_energy", "potential_energy",
-             "constraint_residual", "solver_iterations"]
-    names += [f"T_{k}" for k in FRICTION_TERMS]
-    names += [f"F_{k}" for k in FRICTION_TERMS[:3]] + [f"Q_{k}" for k in FRICTION_TERMS[3:]]
-    out = {k: np.zeros(n) for k in names}
-    extra: dict[str, list] = {}
+    nv, ns = plant.nv, len(STATIONS)
     forcing = Forcing(gas_model, pcc, load_fn if load_fn is not None else load_const, friction)
     m, d = plant.model, plant.data
     area = plant.params.piston_area
     ip = plant.i_piston
     c_idx, c_w = plant.crank_projection()
+    full = plant.basis is None  # accelerations by constraintDynamics
+    chain = plant._chain if (full and plant.elastic) else None
+    acc_all = np.zeros((n, nv))
+    ang_all = np.zeros((n, ns))
+    rate_all = np.zeros((n, ns))
+    sacc_all = np.zeros((n, ns))
+    lever = np.zeros((n, ns))   # crank-rotation lever of each station
+    s_piston = np.zeros(n)      # piston's share of the rigid direction
+    fric_all = np.zeros((n, len(FRICTION_TERMS)))
+    p_all, tl_all = np.zeros(n), np.zeros(n)
+    ke, pe, resid, iters = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+    reads_state = isinstance(forcing.load, LoadModel)
     for i in range(n):
         q, v = qs[i], vs[i]
-        kin = plant.station_kinematics(q)
-        if not plant.elastic:
-            P.joint_jacobians(m, d, q)
-        res, jac = plant._closure_from_frames(jacobian=True)
-        s = plant._rigid_direction_from_jacobian(jac)
+        kin = plant.station_kinematics(q, fill_data=not full)
         p_gas = forcing.pressure(float(kin.angles[-1]))
-        t_load = forcing.load_torque(t[i], float(c_w @ q[c_idx]), float(c_w @ v[c_idx]))
+        if reads_state or not full:
+            t_load = forcing.load_torque(t[i], float(c_w @ q[c_idx]), float(c_w @ v[c_idx]))
+        else:
+            t_load = forcing.load_torque(t[i])
+        if not full:
+            res, jac = plant._closure_from_frames(jacobian=True)
         tau, _, fric = plant.applied_forces(q, v, p_gas, t_load, friction=friction,
                                             kinematics=kin)
-        a, out["solver_iterations"][i] = plant.accelerations(q, v, tau,
-                                                             kinematics_ready=plant.elastic)
-        obs = plant.observe(q, v, a, kinematics=kin)
-        for k, val in obs.items():
-            if k in out:
-                out[k][i] = val
-            else:
-                extra.setdefault(k, []).append(val)
-        s_st = kin.jz @ s  # crank-rotation lever of each station (gear, j1, j2, flywheel, pin)
-        half = 0.5 * (s_st[1] + s_st[2])
-        out["p_gas"][i] = p_gas
-        out["gas_torque"][i] = -p_gas * area * s[ip]
-        out["load_torque"][i] = -t_load * s_st[3]
-        torques = (fric.ring_boundary * s[ip], fric.ring_viscous * s[ip], fric.skirt * s[ip],
-                   fric.valve_train * s_st[0], fric.auxiliaries * half,
-                   fric.loaded_bearings * half)
-        for k, val in zip(FRICTION_TERMS, torques, strict=True):
-            out[f"T_{k}"][i] = val
-        out["T_f"][i] = sum(torques)
-        for k in FRICTION_TERMS[:3]:
-            out[f"F_{k}"][i] = getattr(fric, k)
-        for k in FRICTION_TERMS[3:]:
-            out[f"Q_{k}"][i] = getattr(fric, k)
-        ke, pe = plant.energy(q, v)
-        out["kinetic_energy"][i] = ke
-        out["potential_energy"][i] = pe
-        out["constraint_residual"][i] = float(np.max(np.abs(res)))
-    for k, vals in extra.items():
-        out[k] = np.asarray(vals)
-    return out
+        a, iters[i] = plant.accelerations(q, v, tau, kinematics_ready=not full)
+        if full:
+            # constraintDynamics left the closures' datas at q: their Jacobian
+            # (the negative of closure_jacobian's rows) and position errors
+            res, jac = P.closure_state_from_constraint_datas(
+                m, d, plant.constraint_models, plant.constraint_datas)
+            ke[i] = P.kinetic_energy_from_factorised(d, v)
+            pe[i] = P.potential_energy_from_data(m, d) + plant.spring_energy(q)
+        else:
+            ke[i], pe[i] = plant.energy(q, v)
+        s = plant._rigid_direction_from_jacobian(jac)
+        acc_all[i] = a
+        if chain is not None:
+            jz, ang, sacc = chain.evaluate_motion(q, v, a)
+        elif plant.elastic:
+            jz, ang = kin.jz, kin.angles
+            st = plant.station_accelerations(q, v, a)
+            sacc = np.array([st[k] for k in STATIONS])
+        else:
+            jz, ang, sacc = kin.jz, kin.angles, np.full(ns, a[plant.i_crank])
+        ang_all[i] = ang
+        rate_all[i] = jz @ v
+        sacc_all[i] = sacc
+        lever[i] = jz @ s
+        s_piston[i] = s[ip]
+        fric_all[i] = fric
+        p_all[i], tl_all[i] = p_gas, t_load
+        resid[i] = float(np.max(np.abs(res)))
+    out = plant.observe_rows(qs, vs, acc_all, ang_all, rate_all, sacc_all)
+    order = ["theta", "theta_dot", "theta_ddot", "piston_position", "piston_velocity"]
+    signals = {k: out[k] for k in order}
+    signals["p_gas"] = p_all
+    signals["gas_torque"] = -p_all * area * s_piston
+    signals["load_torque"] = -tl_all * lever[:, 3]
+    half = 0.5 * (lever[:, 1] + lever[:, 2])
+    # each friction term's torque on the crank rotation: the piston forces
+    # through the piston's lever, the valve train at the gear, auxiliaries
+    # and loaded bearings half at each main journal
+    levers = (s_piston, s_piston, s_piston, lever[:, 0], half, half)
+    torques = {f"T_{k}": fric_all[:, j] * levers[j] for j, k in enumerate(FRICTION_TERMS)}
+    signals["T_f"] = sum(torques.values())
+    signals["kinetic_energy"] = ke
+    signals["potential_energy"] = pe
+    signals["constraint_residual"] = resid
+    signals["solver_iterations"] = iters
+    signals.update(torques)
+    for j, k in enumerate(FRICTION_TERMS):
+        signals[f"F_{k}" if j < 3 else f"Q_{k}"] = fric_all[:, j].copy()
+    for k, val in out.items():
+        signals.setdefault(k, val)
+    return signals
