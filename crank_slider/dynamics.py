@@ -173,6 +173,21 @@ class PlantODE:
             self.max_solver_iterations = it
         return a, power, p_gas, t_load, fric, kin
 
+    def project_if_off(self, y: np.ndarray, tol: float) -> np.ndarray | None:
+        """The state ``y`` moved onto the closures (positions by Newton, velocities onto
+        the null space; works unchanged) if its largest closure error exceeds
+        ``tol`` (m), else None."""
+        plant = self.plant
+        nq, nv = self.nq, self.nv
+        q = y[:nq]
+        if float(np.max(np.abs(plant.closure_residual(q)))) <= tol:
+            return None
+        out = np.array(y, dtype=float)
+        qq = plant.project_position(q)
+        out[:nq] = qq
+        out[nq:nq + nv] = plant.project_velocity(qq, y[nq:nq + nv])
+        return out
+
     def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
         """dy/dt at (t, y), shape (n,)."""
         self.nfev += 1

@@ -75,6 +75,66 @@ class Integrator(Protocol):
 _IMPLICIT = ("Radau", "BDF")  # LSODA takes neither jac_sparsity nor, here, the modal jac
 
 
+def _lapack_radau():
+    """scipy's Radau with its dense LU factorisations and solves called straight
+    through LAPACK (``getrf`` / ``getrs``) instead of ``scipy.linalg.lu_factor`` /
+    ``lu_solve``, whose argument checks and array-API wrapper cost more than
+    the solve itself at n = 113: same process, one BLAS thread, real solve 43
+    -> 9 us, complex 104 -> 41 us, real LU 276 -> 190 us, complex 469 -> 344
+    us; the same numbers (0.0 difference in the solutions). Everything else,
+    step control and dense output included, is scipy's own."""
+    from scipy.integrate import Radau
+    from scipy.linalg.lapack import get_lapack_funcs
+    from scipy.sparse import issparse
+
+    probe_r, probe_c = np.zeros((1, 1)), np.zeros((1, 1), dtype=complex)
+    getrf_r, getrs_r = get_lapack_funcs(("getrf", "getrs"), (probe_r,))
+    getrf_c, getrs_c = get_lapack_funcs(("getrf", "getrs"), (probe_c,))
+
+    class LapackRadau(Radau):
+        def __init__(self, *args, projector=None, **kwargs):
+            super().__init__(*args, **kwargs)
+            # projector(t, y) -> projected y, or None where y is close enough to
+            # the closures: applied after each accepted step
+            self._projector = projector
+            self.nproj = 0
+            if issparse(self.J):  # pragma: no cover - the plant's Jacobians are dense
+                return
+
+            def lu(a):
+                self.nlu += 1
+                if np.iscomplexobj(a):
+                    lu_, piv, _ = getrf_c(a, overwrite_a=True)
+                    return lu_, piv, getrs_c
+                lu_, piv, _ = getrf_r(a, overwrite_a=True)
+                return lu_, piv, getrs_r
+
+            def solve_lu(lu_piv, rhs):
+                lu_, piv, getrs = lu_piv
+                return getrs(lu_, piv, rhs)[0]
+
+            self.lu = lu
+            self.solve_lu = solve_lu
+
+        def _step_impl(self):
+            ok, msg = super()._step_impl()
+            if ok and self._projector is not None:
+                y = self._projector(self.t, self.y)
+                if y is not None:
+                    # the step's dense output keeps the unprojected end (its
+                    # samples are within the projection tolerance of the
+                    # closures); the next step starts on them, with f there
+                    self.y = y
+                    self.f = self.fun(self.t, y)
+                    self.nproj += 1
+            return ok, msg
+
+    return LapackRadau
+
+
+_LAPACK_RADAU = None
+
+
 class SolveIvp:
     """A :func:`scipy.integrate.solve_ivp` method as an :class:`Integrator`.
 
@@ -87,17 +147,36 @@ class SolveIvp:
         da/dq ~ -A K, da/dv ~ -A C) or scipy's finite differences (with the
         works' columns marked empty). "modal" needs an elastic plant; the
         rigid plant always uses finite differences.
+    carry_step : bool
+        Start each chunk that continues the previous one with its last step
+        (default True; see :meth:`integrate`).
+    lapack : bool
+        Radau only: its dense LU factorisations and solves straight through
+        LAPACK (default True; the same numbers, 1.4-4.6 times cheaper calls,
+        see ``_lapack_radau``). False: scipy's Radau exactly as it ships.
     **options
         Passed to ``solve_ivp`` (``first_step``, ``max_step``, ``jac``, ...).
     """
 
-    def __init__(self, method: str = "Radau", *, jacobian: str = "modal", **options: Any):
+    def __init__(self, method: str = "Radau", *, jacobian: str = "modal",
+                 carry_step: bool = True, lapack: bool = True,
+                 project_tol: float | None = None, **options: Any):
         if jacobian not in ("modal", "finite-difference"):
             raise ValueError(f"jacobian must be 'modal' or 'finite-difference', got {jacobian!r}")
         self.name = method
         self.method = method
         self.jacobian = jacobian
+        self.carry_step = bool(carry_step)
+        self.lapack = bool(lapack)
+        if project_tol is not None and not (isinstance(project_tol, (int, float))
+                                            and 0 < project_tol < 1e-3):
+            raise ValueError(f"project_tol must be a closure error in m in (0, 1e-3) or None, "
+                             f"got {project_tol!r}")
+        self.project_tol = project_tol
         self.options = options
+        # (ode, t_end, last step) of the last chunk: the next chunk of the same
+        # run starts with that step instead of scipy's initial-step guess
+        self._last: tuple[Any, float, float] | None = None
 
     def __repr__(self) -> str:
         return f"SolveIvp({self.method!r}, jacobian={self.jacobian!r})"
@@ -117,8 +196,39 @@ class SolveIvp:
         return opts
 
     def integrate(self, ode, t_span, y0, *, rtol, atol, events=()) -> Segment:
-        sol = solve_ivp(ode, t_span, y0, method=self.method, rtol=rtol, atol=atol,
-                        dense_output=True, events=list(events) or None, **self._options(ode))
+        """One chunk by ``solve_ivp``.
+
+        With ``carry_step`` (default) a chunk that continues the previous one
+        (same ``ode``, starting where it ended) starts with its last accepted
+        step (capped at the chunk's length) instead of scipy's initial-step
+        estimate, from which Radau climbed again at every projection.
+        """
+        opts = self._options(ode)
+        t_a, t_b = float(t_span[0]), float(t_span[1])
+        last = self._last
+        if (self.carry_step and last is not None and "first_step" not in opts
+                and last[0] is ode and abs(last[1] - t_a) <= 1e-12 * max(1.0, abs(t_a))):
+            opts["first_step"] = min(last[2], t_b - t_a)
+        method = self.method
+        if method == "Radau" and self.lapack:
+            global _LAPACK_RADAU
+            if _LAPACK_RADAU is None:
+                _LAPACK_RADAU = _lapack_radau()
+            method = _LAPACK_RADAU
+            if self.project_tol is not None and hasattr(ode, "project_if_off"):
+                tol = self.project_tol
+                opts["projector"] = lambda t, y: ode.project_if_off(y, tol)
+        sol = solve_ivp(ode, t_span, y0, method=method, rtol=rtol, atol=atol,
+                        dense_output=True, events=list(events) or None, **opts)
+        ts = getattr(sol.sol, "ts", None)
+        if ts is not None and len(ts) >= 2 and sol.status == 0:
+            # the last step ends at t_b exactly (clipped): the one before it
+            # is the solver's own choice when there are several
+            h = float(ts[-1] - ts[-2]) if len(ts) < 3 else float(max(ts[-1] - ts[-2],
+                                                                       ts[-2] - ts[-3]))
+            self._last = (ode, float(sol.t[-1]), h)
+        else:
+            self._last = None
         t_ev = list(sol.t_events) if sol.t_events is not None else []
         y_ev = [np.asarray(y).reshape(-1, y0.size) for y in sol.y_events] \
             if sol.y_events is not None else []

@@ -708,8 +708,13 @@ class CrankSlider:
         1.6e-4 at 1e-4 (6.4 k), 5.5e-3 at 1e-3 (2.9 k), 7e-6 at 1e-5
         (12.9 k); at 700 rpm 6.9e-4 at 2e-4 but 1.6e-3 at 3e-4, so 2e-4 is
         the loosest tried that meets it at both speeds. The closure residual
-        (below 1e-9 m in the physics tests) then needs 1e-4 with 15-degree
-        projections (:attr:`default_projection_deg`), the default. A reduced plant
+        (below 1e-9 m in the physics tests) then needs 1e-4: at 2e-4 it reached
+        0.8-1.3e-9 m at the samples even with step projection (the dense output
+        between projected step ends drifts by that much), 1.6e-9 m at 1.5e-4
+        with 15-degree chunks. The full plant's Radau runs through LAPACK
+        directly, carries its step across chunks and projects after steps
+        that drift (``SolveIvp``, :attr:`default_projection_deg`,
+        :attr:`default_step_projection_tol`). A reduced plant
         (``reduction="modal"``) is not stiff: fixed-step RK4
         (:class:`~crank_slider.integrators.FixedStepRK4`) at omega_max h = 2
         (:attr:`reduced_step`, 30 us for the default engine; stability limit
@@ -750,17 +755,36 @@ class CrankSlider:
 
     @property
     def default_projection_deg(self) -> float:
-        """Crank degrees between projections onto the closures that ``simulate`` uses
-        by default: 30 for the rigid plant, 15 for the elastic one.
+        """Crank degrees between projections onto the closures (and solver restarts)
+        that ``simulate`` uses by default: 30 for the rigid plant, 90 for the
+        full lumped elastic plant, 15 for a reduced one.
 
-        With the elastic default integrator the closure drift between
-        projections sets it: over one firing cycle at 1432 rpm the largest
-        closure residual at the samples was 5.5e-10 m with 15-degree chunks
-        at rtol 1e-4 (7.5 k right-hand sides), against 2.4e-9 m with 30-degree
-        chunks (6.4 k) and 5.1e-9 m at rtol 2e-4 (5.4 k); the physics tests
-        hold the residual below 1e-9 m.
+        The full plant's default integrator also projects after any accepted
+        step whose closure error exceeds :attr:`default_step_projection_tol`,
+        so the chunks no longer hold the drift down and can be long (each
+        restart costs a Jacobian, two LU factorisations and a climb of the
+        step size). One firing cycle at 1432 rpm, rtol 1e-4, largest closure
+        residual at the samples (the physics tests hold it below 1e-9 m):
+        15-degree chunks without step projection 7.1e-10 m with load 31 N m
+        but 1.1e-8 m without load (6.4 k / 6.6 k right-hand sides); 90-degree
+        chunks with step projection at 3e-10 m: 6.3e-10 and 7.7e-10 m (5.6 k /
+        6.0 k); 30-degree chunks without it: 2.5e-9 m (5.9 k).
         """
-        return 15.0 if self.elastic else 30.0
+        if not self.elastic:
+            return 30.0
+        return 90.0 if self.basis is None else 15.0
+
+    #: closure error (m) above which the full plant's default integrator projects
+    #: the state after an accepted step (:attr:`default_projection_deg`)
+    STEP_PROJECTION_TOL = 3e-10
+
+    @property
+    def default_step_projection_tol(self) -> float | None:
+        """Closure error in m above which ``simulate``'s default integrator projects the
+        state onto the closures after an accepted step (``SolveIvp(project_tol=)``):
+        :attr:`STEP_PROJECTION_TOL` for the full lumped elastic plant, None (no
+        step projection) for the rigid and reduced plants."""
+        return self.STEP_PROJECTION_TOL if (self.elastic and self.basis is None) else None
 
     # ------------------------------------------------------- elastic pieces
     def _setup_modes(self) -> None:
