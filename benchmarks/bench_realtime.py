@@ -160,12 +160,95 @@ def main(repeats: int, skip_old: bool, log=print, anatomy_only: bool = False) ->
     return out
 
 
+# ------------------------------------------------------------- full lumped plant
+def full_plant(repeats: int = 3, log=print) -> dict:
+    """The full lumped plant's default at 1432 rpm (issue 12's target case) and what
+    each of its speed-ups buys, as ratios measured in this process.
+
+    - ``default``: ``simulate(plant, (0, T), theta_dot0=150)``, best of
+      ``repeats`` (wall and CPU real-time factors, counts).
+    - ``integrator before``: the same run with scipy's Radau as it ships
+      (``lapack=False``), no step carried across chunks, no step projection,
+      15-degree chunks (the integrator settings before this branch; the
+      right-hand side and signals code are today's in both).
+    - ``rhs``: one right-hand side at a mid-cycle state with the compiled
+      station chain (today) and with the Pinocchio station pass (before).
+    - ``jacobian``: the modal Jacobian with A from Pinocchio's KKT
+      factorisation (today) and from the dense Schur complement (before).
+    - ``signals``: ``evaluate_signals`` on the run's own samples, per sample.
+    """
+    import numpy as np
+    from threadpoolctl import threadpool_limits
+
+    from crank_slider.dynamics import Forcing, PlantODE
+    from crank_slider.gas import WiebeDieselPressure
+    from crank_slider.simulate import evaluate_signals
+
+    plant = CrankSlider(EngineParameters(), elastic=True)
+    simulate(plant, (0.0, 1e-4), theta_dot0=W)  # warm: gas trace, numba kernels
+    out = {"machine": machine_info(), "T_s": T, "theta_dot0": W}
+    before = SolveIvp("Radau", carry_step=False, lapack=False)
+    rows = {"default": [], "integrator before": []}
+    for _ in range(repeats):  # interleaved: both see the same machine load
+        rows["default"].append(_run(plant, 1))
+        rows["integrator before"].append(_run(plant, 1, method=before, project_every_deg=15.0))
+    for key, rs in rows.items():
+        best = min(rs, key=lambda r: r["wall_best_s"])
+        best = dict(best, walls=[r["wall_best_s"] for r in rs],
+                    cpus=[r["cpu_of_best_s"] for r in rs],
+                    real_time_factor_cpu=T / min(r["cpu_of_best_s"] for r in rs))
+        out[key] = best
+        log(f"full plant, {key}: wall {best['wall_best_s']:.2f} s (cpu {best['cpu_of_best_s']:.2f}"
+            f" s), real-time factor {best['real_time_factor']:.4f} (cpu-based "
+            f"{best['real_time_factor_cpu']:.4f}), nfev {best['nfev']}, njev {best['njev']}, "
+            f"nlu {best['nlu']}, residual {best['max_constraint_residual_m']:.2e} m, "
+            f"load {best['loadavg']}")
+    out["speed-up of the integrator settings (cpu)"] = (
+        min(out["integrator before"]["cpus"]) / min(out["default"]["cpus"]))
+    res = simulate(plant, (0.0, T), theta_dot0=W)
+    ode = PlantODE(plant, Forcing(WiebeDieselPressure.for_engine(plant.params),
+                                  plant.params.crankcase_pressure, 0.0, True))
+    i = res.t.size // 2
+    y = np.concatenate([res.q[i], res.v[i], np.zeros(ode.nw)])
+    with threadpool_limits(limits=1, user_api="blas"):
+        rhs_now = _best_us(lambda: ode(0.0, y), 300)
+        ode._fill_data = True  # the Pinocchio station pass, as before
+        rhs_pin = _best_us(lambda: ode(0.0, y), 300)
+        ode._fill_data = False
+        q = y[:plant.nq]
+        jac_now = _best_us(lambda: plant._kkt_inverse_mass(q), 30)
+        jac_schur = _best_us(lambda: plant.constrained_inverse_mass(q), 30)
+        sig = []
+        for _ in range(repeats):
+            c = time.process_time()
+            evaluate_signals(plant, res.t, res.q, res.v)
+            sig.append((time.process_time() - c) / res.t.size * 1e6)
+    out["rhs_us"] = {"compiled chain": rhs_now, "pinocchio stations": rhs_pin,
+                     "ratio": rhs_pin[1] / rhs_now[1]}
+    out["jacobian_A_us"] = {"kkt factorisation": jac_now, "schur complement": jac_schur,
+                            "ratio": jac_schur[1] / jac_now[1]}
+    out["signals_cpu_us_per_sample"] = min(sig)
+    out["signals_samples"] = int(res.t.size)
+    log(f"rhs (wall, cpu us): chain {rhs_now}, pinocchio stations {rhs_pin} "
+        f"(cpu ratio {out['rhs_us']['ratio']:.2f}); A: kkt {jac_now}, schur {jac_schur} "
+        f"(cpu ratio {out['jacobian_A_us']['ratio']:.2f}); signals {min(sig):.0f} us cpu "
+        f"x {res.t.size} samples")
+    return out
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--skip-old", action="store_true")
     ap.add_argument("--anatomy-only", action="store_true")
-    ap.add_argument("--out", default=str(Path(__file__).with_name("realtime.json")))
+    ap.add_argument("--full-only", action="store_true",
+                    help="only the full lumped plant (full_plant); writes realtime_full.json")
+    ap.add_argument("--out", default=None)
     a = ap.parse_args()
-    res = main(a.repeats, a.skip_old, anatomy_only=a.anatomy_only)
-    Path(a.out).write_text(json.dumps(res, indent=1, default=str))
+    if a.full_only:
+        res = full_plant(a.repeats)
+        out = a.out or str(Path(__file__).with_name("realtime_full.json"))
+    else:
+        res = main(a.repeats, a.skip_old, anatomy_only=a.anatomy_only)
+        out = a.out or str(Path(__file__).with_name("realtime.json"))
+    Path(out).write_text(json.dumps(res, indent=1, default=str))

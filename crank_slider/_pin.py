@@ -25,6 +25,7 @@ __all__ = [
     "constraint_dynamics",
     "constraint_cholesky_inverse",
     "closure_state_from_constraint_datas",
+    "closure_residual_from_constraint_datas",
     "kinetic_energy_from_factorised",
     "potential_energy_from_data",
     "forward_kinematics",
@@ -148,6 +149,12 @@ def closure_state_from_constraint_datas(model, data, cmodels, cdatas
     res = np.concatenate([np.asarray(cd.c1Mc2.translation) for cd in cdatas])
     jac = -np.asarray(pin.getConstraintsJacobian(model, data, cmodels, cdatas))
     return res, jac
+
+
+def closure_residual_from_constraint_datas(cdatas) -> np.ndarray:
+    """Position errors (rows,) in m of the closures at the q of the last
+    :func:`constraint_dynamics` (as in :func:`closure_state_from_constraint_datas`)."""
+    return np.concatenate([np.asarray(cd.c1Mc2.translation) for cd in cdatas])
 
 
 def kinetic_energy_from_factorised(data, v) -> float:

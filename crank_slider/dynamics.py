@@ -125,7 +125,9 @@ class PlantODE:
         self._fill_data = plant.basis is not None
         # only a LoadModel reads the crank state: skip the projections otherwise
         self._load_reads_state = isinstance(forcing.load, LoadModel)
-        self._jac_buf = None
+        # q of the last constrained-dynamics call of the full plant: its
+        # constraint datas then hold that q's closure errors
+        self._last_q = None
 
     # ------------------------------------------------------------ bookkeeping
     def start(self) -> None:
@@ -169,6 +171,8 @@ class PlantODE:
         tau, power, fric = plant.applied_forces(q, v, p_gas, t_load, friction=f.friction,
                                                 kinematics=kin)
         a, it = plant.accelerations(q, v, tau, kinematics_ready=self._fill_data)
+        if plant.basis is None:
+            self._last_q = q.copy()
         if it > self.max_solver_iterations:
             self.max_solver_iterations = it
         return a, power, p_gas, t_load, fric, kin
@@ -180,7 +184,15 @@ class PlantODE:
         plant = self.plant
         nq, nv = self.nq, self.nv
         q = y[:nq]
-        if float(np.max(np.abs(plant.closure_residual(q)))) <= tol:
+        if self._last_q is not None and np.array_equal(self._last_q, q):
+            # the right-hand side at this state (Radau's last call of a step)
+            # left its closure errors in the constraint datas
+            from . import _pin as P
+
+            res = P.closure_residual_from_constraint_datas(plant.constraint_datas)
+        else:
+            res = plant.closure_residual(q)
+        if float(np.max(np.abs(res))) <= tol:
             return None
         out = np.array(y, dtype=float)
         qq = plant.project_position(q)
@@ -213,6 +225,7 @@ class PlantODE:
         (no derivative depends on the works, which are quadratures).
         """
         self.njev += 1
+        self._last_q = None  # the Jacobian's constraintDynamics overwrites the datas
         nq, nv = self.nq, self.nv
         q = y[:nq]
         j = np.zeros((self.n, self.n))

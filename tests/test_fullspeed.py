@@ -145,3 +145,55 @@ def test_signals_rows_agree_with_observe(plant):
         assert sig["potential_energy"][i] == pytest.approx(pe, rel=1e-12)
         assert sig["constraint_residual"][i] == pytest.approx(
             np.max(np.abs(plant.closure_residual(q))), rel=1e-9, abs=1e-15)
+
+
+@pytest.mark.slow
+def test_default_cycle_1432_rpm_meets_the_accuracy_criterion(plant):
+    # issue 12's target run: simulate's defaults (firing, friction, no load,
+    # 1-degree outputs, stiff-static start, the full plant's Radau with step
+    # projection and 90-degree chunks), one cycle at 1432 rpm. Criterion:
+    # modal coordinates q1..q4 within 1e-3 of their amplitude (max |error| /
+    # max |reference|) against DOP853 at rtol 1e-10 from the same start
+    # (explicit, no numerical damping; an independent scheme). Measured
+    # 1.8e-4 worst (q4). Closure residual at the samples below the physics
+    # tests' 1e-9 m (measured 7.7e-10 m).
+    from crank_slider.simulate import simulate
+
+    t_end = 4 * math.pi / W
+    r = simulate(plant, (0.0, t_end), theta_dot0=W)
+    ref = simulate(plant, (0.0, t_end), theta_dot0=W, method="DOP853", rtol=1e-10,
+                   max_nfev=None, max_wall_time=None, outputs="sensors")
+    assert r.success and ref.success and r.t.size == ref.t.size == 721
+    assert r.stats["method"] == "Radau" and r.stats["start"] == "stiff-static"
+    dofs = plant.modes().dofs
+    proj = plant._p_modes[:4]
+    for i in range(4):
+        b = ref.q[:, dofs] @ proj[i]
+        assert np.max(np.abs(r.signals[f"q{i + 1}"] - b)) < 1e-3 * np.max(np.abs(b)), i
+    assert r.stats["max_constraint_residual"] < 1e-9
+
+
+def test_step_projection_reads_the_last_rhs_closure_errors(plant):
+    # project_if_off at the state of the last right-hand side reads the
+    # closure errors from the constraint datas; at another state (after a
+    # Jacobian, which overwrites them) it recomputes them: both decide as
+    # closure_residual does (an off-closure state is projected onto the
+    # closures to Newton's 1e-14 m; an assembled one is left alone)
+    from crank_slider.dynamics import Forcing, PlantODE
+
+    ode = PlantODE(plant, Forcing(None, 0.0, 0.0, False))
+    q_on, v_on = plant.assemble(0.9, W)
+    q_off, v_off, _ = _deflected(plant, 0.9, 13, scale=1e-4, project=False)
+    works = np.zeros(ode.nw)
+    for q, v in ((q_on, v_on), (q_off, v_off)):
+        y = np.concatenate([q, v, works])
+        ode(0.0, y)
+        via_datas = ode.project_if_off(y, 1e-10)
+        ode.jac(0.0, y)
+        via_kinematics = ode.project_if_off(y, 1e-10)
+        if np.max(np.abs(plant.closure_residual(q))) <= 1e-10:
+            assert via_datas is None and via_kinematics is None
+        else:
+            for out in (via_datas, via_kinematics):
+                assert np.max(np.abs(plant.closure_residual(out[:plant.nq]))) < 1e-13
+            assert np.array_equal(via_datas, via_kinematics)
