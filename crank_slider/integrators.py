@@ -44,6 +44,9 @@ class Segment:
         Per event: times (k,) and states (k, n) of its zeros in the chunk.
     njev, nlu : int
         Jacobians and LU decompositions the scheme reports (0 if none).
+    nproj : int
+        Steps after which the state was projected onto the closures
+        (``SolveIvp(project_tol=...)``; 0 otherwise).
     """
 
     t_end: float
@@ -55,6 +58,7 @@ class Segment:
     y_events: list[np.ndarray] = field(default_factory=list)
     njev: int = 0
     nlu: int = 0
+    nproj: int = 0
 
     @property
     def success(self) -> bool:
@@ -210,6 +214,7 @@ class SolveIvp:
                 and last[0] is ode and abs(last[1] - t_a) <= 1e-12 * max(1.0, abs(t_a))):
             opts["first_step"] = min(last[2], t_b - t_a)
         method = self.method
+        nproj = [0]
         if method == "Radau" and self.lapack:
             global _LAPACK_RADAU
             if _LAPACK_RADAU is None:
@@ -217,7 +222,14 @@ class SolveIvp:
             method = _LAPACK_RADAU
             if self.project_tol is not None and hasattr(ode, "project_if_off"):
                 tol = self.project_tol
-                opts["projector"] = lambda t, y: ode.project_if_off(y, tol)
+
+                def projector(t, y):
+                    out = ode.project_if_off(y, tol)
+                    if out is not None:
+                        nproj[0] += 1
+                    return out
+
+                opts["projector"] = projector
         sol = solve_ivp(ode, t_span, y0, method=method, rtol=rtol, atol=atol,
                         dense_output=True, events=list(events) or None, **opts)
         ts = getattr(sol.sol, "ts", None)
@@ -234,7 +246,7 @@ class SolveIvp:
             if sol.y_events is not None else []
         status = -1 if sol.status < 0 else int(sol.status)
         return Segment(float(sol.t[-1]), sol.y[:, -1].copy(), sol.sol, status, sol.message,
-                       t_ev, y_ev, int(sol.njev), int(sol.nlu))
+                       t_ev, y_ev, int(sol.njev), int(sol.nlu), nproj[0])
 
 
 class FixedStepRK4:

@@ -123,7 +123,8 @@ class SimulationResult:
         Per event passed to :func:`simulate`: the times (k,) in s and the
         states (k, nq + nv + len(WORK_NAMES)) of its zeros, as in ``solve_ivp``.
     stats : dict
-        ``nfev``, ``njev``, ``nlu``, ``chunks``, ``max_solver_iterations`` (over
+        ``nfev``, ``njev``, ``nlu``, ``chunks``, ``nproj`` (steps after which
+        the integrator projected the state onto the closures), ``max_solver_iterations`` (over
         every right-hand side, including the trial stages of rejected steps,
         where an explicit method's state can be far off the closures),
         ``max_solver_iterations_on_trajectory`` (at the output samples),
@@ -506,7 +507,7 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
                    "[{elapsed}<{remaining}]")
 
     ts, ys = [], []
-    stats = {"nfev": 0, "njev": 0, "nlu": 0, "chunks": 0}
+    stats = {"nfev": 0, "njev": 0, "nlu": 0, "chunks": 0, "nproj": 0}
     status, message = STATUS_COMPLETED, "completed"
     wall = time.perf_counter()
     ode.start()
@@ -531,6 +532,7 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
                     break
                 stats["njev"] += seg.njev
                 stats["nlu"] += seg.nlu
+                stats["nproj"] += getattr(seg, "nproj", 0)
                 stats["chunks"] += 1
                 if not seg.success:
                     status = STATUS_SOLVER_FAILED
