@@ -156,6 +156,15 @@ class PlantODE:
                                np.zeros((len(STATIONS), self.nv)), np.zeros(len(STATIONS)),
                                c_idx, c_w, k_idx, k, c_mat, plant.i_piston, np.empty(N_OUT),
                                np.empty(self.nv), np.empty(self.nw))
+        # the full lumped plant reads its stations from the compiled chain
+        # (data untouched: constraintDynamics runs its own kinematics); a
+        # reduced plant's KKT solve reads the Pinocchio pass from data
+        self._fill_data = plant.basis is not None
+        # only a LoadModel reads the crank state: skip the projections otherwise
+        self._load_reads_state = isinstance(forcing.load, LoadModel)
+        # q of the last constrained-dynamics call of the full plant: its
+        # constraint datas then hold that q's closure errors
+        self._last_q = None
 
     # ------------------------------------------------------------ bookkeeping
     def start(self) -> None:
@@ -188,7 +197,7 @@ class PlantODE:
         force in W (order of ``WORK_NAMES``), ``p_gas`` Pa, ``t_load`` N m.
         """
         plant = self.plant
-        kin = plant.station_kinematics(q)
+        kin = plant.station_kinematics(q, fill_data=self._fill_data)
         if self._compiled is not None:
             cf = self._compiled
             k_idx, k, c_mat, c_idx, c_w = self._force_arrays
@@ -203,7 +212,9 @@ class PlantODE:
             fric = plant._scalars_friction(s, self.forcing.friction)
         else:
             tau, power, p_gas, t_load, fric = self._python_forces(t, q, v, kin)
-        a, it = plant.accelerations(q, v, tau, kinematics_ready=plant.elastic)
+        a, it = plant.accelerations(q, v, tau, kinematics_ready=self._fill_data)
+        if plant.basis is None:
+            self._last_q = q.copy()
         if it > self.max_solver_iterations:
             self.max_solver_iterations = it
         return a, power, p_gas, t_load, fric, kin
@@ -213,11 +224,37 @@ class PlantODE:
         plant = self.plant
         f = self.forcing
         p_gas = f.pressure(float(kin.angles[-1])) if f.gas is not None else 0.0
-        t_load = f.load_torque(t, float(self._crank_w @ q[self._crank_idx]),
-                               float(self._crank_w @ v[self._crank_idx]))
+        if self._load_reads_state:
+            t_load = f.load_torque(t, float(self._crank_w @ q[self._crank_idx]),
+                                   float(self._crank_w @ v[self._crank_idx]))
+        else:
+            t_load = f.load_torque(t)
         tau, power, fric = plant.applied_forces(q, v, p_gas, t_load, friction=f.friction,
                                                 kinematics=kin)
         return tau, power, p_gas, t_load, fric
+
+    def project_if_off(self, y: np.ndarray, tol: float) -> np.ndarray | None:
+        """The state ``y`` moved onto the closures (positions by Newton, velocities onto
+        the null space; works unchanged) if its largest closure error exceeds
+        ``tol`` (m), else None."""
+        plant = self.plant
+        nq, nv = self.nq, self.nv
+        q = y[:nq]
+        if self._last_q is not None and np.array_equal(self._last_q, q):
+            # the right-hand side at this state (Radau's last call of a step)
+            # left its closure errors in the constraint datas
+            from . import _pin as P
+
+            res = P.closure_residual_from_constraint_datas(plant.constraint_datas)
+        else:
+            res = plant.closure_residual(q)
+        if float(np.max(np.abs(res))) <= tol:
+            return None
+        out = np.array(y, dtype=float)
+        qq = plant.project_position(q)
+        out[:nq] = qq
+        out[nq:nq + nv] = plant.project_velocity(qq, y[nq:nq + nv])
+        return out
 
     def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
         """dy/dt at (t, y), shape (n,)."""
@@ -244,12 +281,13 @@ class PlantODE:
         (no derivative depends on the works, which are quadratures).
         """
         self.njev += 1
+        self._last_q = None  # the Jacobian's constraintDynamics overwrites the datas
         nq, nv = self.nq, self.nv
         q = y[:nq]
         j = np.zeros((self.n, self.n))
         j[np.arange(nq), nq + np.arange(nv)] = 1.0
         if self._c is not None:
-            a_inv = self.plant.constrained_inverse_mass(q)
+            a_inv = self.plant._kkt_inverse_mass(q)
             j[nq:nq + nv, self._k_idx] = -a_inv[:, self._k_idx] * self._k
             j[nq:nq + nv, nq:nq + nv] = -a_inv @ self._c
         return j

@@ -34,6 +34,7 @@ import numpy as np
 
 from . import _pin as P
 from . import force_kernels as FK
+from ._kinematics import StationChain, compiled_kernel
 from .friction import FrictionComponents, friction_components
 from .model import PlantDescription, Workspace, create_workspace
 from .urdf import ElasticSpec, build_urdf
@@ -236,6 +237,10 @@ class CrankSlider:
                     self._station_support[k, jm.idx_v:jm.idx_v + jm.nv] = 1.0
         self._rigid_jz = np.zeros((len(STATIONS), self.nv))
         self._rigid_jz[:, self.i_crank] = 1.0
+        # the stations' chain as flat tables for the compiled kinematics
+        # (station_kinematics(q, fill_data=False)); None for the rigid plant
+        self._chain = (StationChain(m, self._station_ids, self._station_support, self.i_crank)
+                       if self.elastic else None)
 
         # closure at the gudgeon pin: piston frame (I, J, K) vs the rod's small end
         kp, kd = baumgarte
@@ -584,39 +589,69 @@ class CrankSlider:
         ``piston_position`` (m), ``piston_velocity`` (m/s). ``kinematics``:
         the state's :meth:`station_kinematics`, if already computed.
         """
-        out = {"piston_position": float(q[self.i_piston]),
-               "piston_velocity": float(v[self.i_piston])}
         if not self.elastic:
-            out.update(theta=float(q[self.i_crank]), theta_dot=float(v[self.i_crank]),
-                       theta_ddot=float(a[self.i_crank]))
-            for k, val in zip(("y1", "y2", "y3"), (q[self.i_crank], q[self.i_crank], 0.0),
-                              strict=True):
-                out[k] = float(val)
-            for k, val in zip(("y1_dot", "y2_dot", "y3_dot"),
-                              (v[self.i_crank], v[self.i_crank], 0.0), strict=True):
-                out[k] = float(val)
-            out["y1_ddot"] = out["y2_ddot"] = float(a[self.i_crank])
-            out["y3_ddot"] = 0.0
+            rows = self.observe_rows(q[None], v[None], a[None])
+        else:
+            kin = self.station_kinematics(q) if kinematics is None else kinematics
+            acc = self.station_accelerations(q, v, a)
+            rows = self.observe_rows(q[None], v[None], a[None], kin.angles[None],
+                                     (kin.jz @ v)[None],
+                                     np.array([[acc[n] for n in STATIONS]]))
+        return {k: float(val[0]) for k, val in rows.items()}
+
+    def observe_rows(self, q: np.ndarray, v: np.ndarray, a: np.ndarray,
+                     angles: np.ndarray | None = None, rates: np.ndarray | None = None,
+                     accelerations: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """:meth:`observe` for n states at once (the one definition of its quantities).
+
+        Parameters
+        ----------
+        q, v, a : ndarray, shape (n, nq), (n, nv), (n, nv)
+            Joint positions, velocities, accelerations (rad, m and rates).
+        angles, rates, accelerations : ndarray, shape (n, len(STATIONS)), optional
+            The stations' rotation (rad), angular velocity (rad/s) and angular
+            acceleration (rad/s^2) about K (rows of
+            :meth:`station_kinematics`, ``jz @ v`` and
+            :meth:`station_accelerations`); needed for the elastic plant.
+
+        Returns
+        -------
+        dict of str -> ndarray, shape (n,)
+            The keys of :meth:`observe`.
+        """
+        out = {"piston_position": q[:, self.i_piston].astype(float),
+               "piston_velocity": v[:, self.i_piston].astype(float)}
+        if not self.elastic:
+            ic = self.i_crank
+            th, thd, thdd = q[:, ic], v[:, ic], a[:, ic]
+            out.update(theta=th.astype(float), theta_dot=thd.astype(float),
+                       theta_ddot=thdd.astype(float))
+            zero = np.zeros(q.shape[0])
+            for k, val in zip(("y1", "y2", "y3"), (th, th, zero), strict=True):
+                out[k] = val.astype(float)
+            for k, val in zip(("y1_dot", "y2_dot", "y3_dot"), (thd, thd, zero), strict=True):
+                out[k] = val.astype(float)
+            out["y1_ddot"] = thdd.astype(float)
+            out["y2_ddot"] = thdd.astype(float)
+            out["y3_ddot"] = zero.copy()
             return out
-        md = self._modes
-        dofs = md.dofs
-        x, xd, xdd = q[dofs], v[dofs], a[dofs]
-        out["theta"] = float(self._p_theta @ x)
-        out["theta_dot"] = float(self._p_theta @ xd)
-        out["theta_ddot"] = float(self._p_theta @ xdd)
+        dofs = self._modes.dofs
+        x, xd, xdd = q[:, dofs], v[:, dofs], a[:, dofs]
+        out["theta"] = x @ self._p_theta
+        out["theta_dot"] = xd @ self._p_theta
+        out["theta_ddot"] = xdd @ self._p_theta
+        pm = self._p_modes[:self.n_output_modes]
+        mq, mqd = x @ pm.T, xd @ pm.T
         for i in range(self.n_output_modes):
-            out[f"q{i + 1}"] = float(self._p_modes[i] @ x)
-            out[f"q{i + 1}_dot"] = float(self._p_modes[i] @ xd)
-        kin = self.station_kinematics(q) if kinematics is None else kinematics
-        ang = kin.angles
-        rates = kin.jz @ v
-        out["y1"], out["y2"] = float(ang[_GEAR]), float(ang[_FLYWHEEL])
-        out["y3"] = float(ang[_GEAR] - ang[_J1])
-        out["y1_dot"], out["y2_dot"] = float(rates[_GEAR]), float(rates[_FLYWHEEL])
-        out["y3_dot"] = float(rates[_GEAR] - rates[_J1])
-        acc = self.station_accelerations(q, v, a)
-        out["y1_ddot"], out["y2_ddot"] = acc["gear"], acc["flywheel"]
-        out["y3_ddot"] = acc["gear"] - acc["journal1"]
+            out[f"q{i + 1}"] = mq[:, i].copy()
+            out[f"q{i + 1}_dot"] = mqd[:, i].copy()
+        ang, rates, acc = angles, rates, accelerations
+        out["y1"], out["y2"] = ang[:, _GEAR].copy(), ang[:, _FLYWHEEL].copy()
+        out["y3"] = ang[:, _GEAR] - ang[:, _J1]
+        out["y1_dot"], out["y2_dot"] = rates[:, _GEAR].copy(), rates[:, _FLYWHEEL].copy()
+        out["y3_dot"] = rates[:, _GEAR] - rates[:, _J1]
+        out["y1_ddot"], out["y2_ddot"] = acc[:, _GEAR].copy(), acc[:, _FLYWHEEL].copy()
+        out["y3_ddot"] = acc[:, _GEAR] - acc[:, _J1]
         return out
 
     def _closure_from_frames(self, jacobian: bool) -> tuple[np.ndarray, np.ndarray | None]:
@@ -674,8 +709,13 @@ class CrankSlider:
         1.6e-4 at 1e-4 (6.4 k), 5.5e-3 at 1e-3 (2.9 k), 7e-6 at 1e-5
         (12.9 k); at 700 rpm 6.9e-4 at 2e-4 but 1.6e-3 at 3e-4, so 2e-4 is
         the loosest tried that meets it at both speeds. The closure residual
-        (below 1e-9 m in the physics tests) then needs 1e-4 with 15-degree
-        projections (:attr:`default_projection_deg`), the default. A reduced plant
+        (below 1e-9 m in the physics tests) then needs 1e-4: at 2e-4 it reached
+        0.8-1.3e-9 m at the samples even with step projection (the dense output
+        between projected step ends drifts by that much), 1.6e-9 m at 1.5e-4
+        with 15-degree chunks. The full plant's Radau runs through LAPACK
+        directly, carries its step across chunks and projects after steps
+        that drift (``SolveIvp``, :attr:`default_projection_deg`,
+        :attr:`default_step_projection_tol`). A reduced plant
         (``reduction="modal"``) is not stiff: fixed-step RK4
         (:class:`~crank_slider.integrators.FixedStepRK4`) at omega_max h = 2
         (:attr:`reduced_step`, 30 us for the default engine; stability limit
@@ -716,17 +756,36 @@ class CrankSlider:
 
     @property
     def default_projection_deg(self) -> float:
-        """Crank degrees between projections onto the closures that ``simulate`` uses
-        by default: 30 for the rigid plant, 15 for the elastic one.
+        """Crank degrees between projections onto the closures (and solver restarts)
+        that ``simulate`` uses by default: 30 for the rigid plant, 90 for the
+        full lumped elastic plant, 15 for a reduced one.
 
-        With the elastic default integrator the closure drift between
-        projections sets it: over one firing cycle at 1432 rpm the largest
-        closure residual at the samples was 5.5e-10 m with 15-degree chunks
-        at rtol 1e-4 (7.5 k right-hand sides), against 2.4e-9 m with 30-degree
-        chunks (6.4 k) and 5.1e-9 m at rtol 2e-4 (5.4 k); the physics tests
-        hold the residual below 1e-9 m.
+        The full plant's default integrator also projects after any accepted
+        step whose closure error exceeds :attr:`default_step_projection_tol`,
+        so the chunks no longer hold the drift down and can be long (each
+        restart costs a Jacobian, two LU factorisations and a climb of the
+        step size). One firing cycle at 1432 rpm, rtol 1e-4, largest closure
+        residual at the samples (the physics tests hold it below 1e-9 m):
+        15-degree chunks without step projection 7.1e-10 m with load 31 N m
+        but 1.1e-8 m without load (6.4 k / 6.6 k right-hand sides); 90-degree
+        chunks with step projection at 3e-10 m: 6.3e-10 and 7.7e-10 m (5.6 k /
+        6.0 k); 30-degree chunks without it: 2.5e-9 m (5.9 k).
         """
-        return 15.0 if self.elastic else 30.0
+        if not self.elastic:
+            return 30.0
+        return 90.0 if self.basis is None else 15.0
+
+    #: closure error (m) above which the full plant's default integrator projects
+    #: the state after an accepted step (:attr:`default_projection_deg`)
+    STEP_PROJECTION_TOL = 3e-10
+
+    @property
+    def default_step_projection_tol(self) -> float | None:
+        """Closure error in m above which ``simulate``'s default integrator projects the
+        state onto the closures after an accepted step (``SolveIvp(project_tol=)``):
+        :attr:`STEP_PROJECTION_TOL` for the full lumped elastic plant, None (no
+        step projection) for the rigid and reduced plants."""
+        return self.STEP_PROJECTION_TOL if (self.elastic and self.basis is None) else None
 
     # ------------------------------------------------------- elastic pieces
     def _setup_modes(self) -> None:
@@ -848,7 +907,8 @@ class CrankSlider:
                 for name, fid in self.station_frames.items()}
 
     # ------------------------------------------------------------------ forces
-    def station_kinematics(self, q: np.ndarray) -> StationKinematics:
+    def station_kinematics(self, q: np.ndarray, *, fill_data: bool = True
+                           ) -> StationKinematics:
         """One kinematics pass at ``q``: the stations' angles and angular-velocity rows.
 
         Runs Pinocchio's kinematics and joint Jacobians once; the forces, the
@@ -860,10 +920,19 @@ class CrankSlider:
         ----------
         q : ndarray, shape (nq,)
             Joint positions (rad, m).
+        fill_data : bool
+            True (default): the Pinocchio pass, ``data`` holds it afterwards.
+            False: the same numbers (to round-off) from a compiled pass over
+            the crankshaft chain alone (:mod:`crank_slider._kinematics`),
+            ``data`` untouched; 6-7 times cheaper (17-40 us against 110-230
+            us a call on the project's 2-core machines). Where numba is
+            missing, the Pinocchio pass either way.
         """
         if not self.elastic:
             th = float(q[self.i_crank])
             return StationKinematics(self._rigid_jz, np.full(len(STATIONS), th))
+        if not fill_data and compiled_kernel() is not None:
+            return StationKinematics(*self._chain.evaluate(q))
         m, d = self.model, self.data
         P.joint_jacobians(m, d, q)
         # a station's angular velocity (world axes) is the sum of the world
@@ -1137,6 +1206,27 @@ class CrankSlider:
         schur = g @ mi_gt
         mi = sla.cho_solve(c, np.eye(self.nv))
         return mi - mi_gt @ np.linalg.solve(schur, mi_gt.T)
+
+    def _kkt_inverse_mass(self, q: np.ndarray) -> np.ndarray:
+        """:meth:`constrained_inverse_mass` of the full plant from Pinocchio's own
+        factorisation of the closures' KKT matrix (one ``constraintDynamics`` at
+        q, then the inverse of ``data.constraint_chol``; its constraint block
+        comes first), shape (nv, nv).
+
+        Differs from the exact A by the solver's regularisation mu (1e-9):
+        2.9e-11 of max |A| at 63 deg; 3.6 times cheaper (0.72 against 2.6 ms
+        a call, same process, one BLAS thread). For the modal Jacobian, where
+        that difference is far below the Jacobian's own approximation.
+        Overwrites ``data`` (the next right-hand side recomputes it).
+        """
+        if self.basis is not None:
+            return self.constrained_inverse_mass(q)
+        zero = np.zeros(self.nv)
+        P.constraint_dynamics(self.model, self.data, q, zero, zero, self.constraint_models,
+                              self.constraint_datas, self.prox)
+        kinv = P.constraint_cholesky_inverse(self.data)
+        nc = kinv.shape[0] - self.nv
+        return kinv[nc:, nc:]
 
     def crank_projection(self) -> tuple[np.ndarray, np.ndarray]:
         """(indices, weights) with theta = weights @ q[indices] (rad), the rigid crank angle.
