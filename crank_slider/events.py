@@ -6,7 +6,11 @@ events, with optional attributes ``terminal`` (bool, or an int: stop at that
 many zeros) and ``direction`` (+1 only rising zeros, -1 only falling, 0
 both). ``simulate(..., events=[...])`` returns their times and states in
 ``result.t_events`` and ``result.y_events``; after a terminal event the
-result's last sample is the event state.
+result's last sample is the event state. The helpers' events also carry
+``linear = (indices, weights, const)``, g = weights @ y[indices] + const, so
+that a compiled integrator (:class:`~crank_slider.integrators.CompiledRK4`)
+evaluates them without calling Python at every step; an event without it
+works everywhere, only slower there.
 
 The helpers build such functions for the rigid crank angle theta (the
 crankshaft's mass-weighted mean rotation for the elastic plant; the crank
@@ -84,6 +88,9 @@ def crank_angle_event(plant: CrankSlider, theta: float, *, terminal: bool | int 
 
     event.terminal = terminal
     event.direction = direction
+    # g = weights @ y[indices] + const: lets a compiled integrator evaluate it vectorised
+    idx, w = plant.crank_projection()
+    event.linear = (idx, w, -theta)
     event.__name__ = f"crank_angle_{math.degrees(theta):g}deg"
     return event
 
@@ -122,5 +129,7 @@ def crank_speed_event(plant: CrankSlider, speed: float, *, terminal: bool | int 
 
     event.terminal = terminal
     event.direction = direction
+    idx, w = plant.crank_projection()
+    event.linear = (idx + plant.nq, w, -speed)
     event.__name__ = f"crank_speed_{speed:g}rad_s"
     return event

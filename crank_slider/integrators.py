@@ -21,7 +21,7 @@ from typing import Any, Protocol
 import numpy as np
 from scipy.integrate import solve_ivp
 
-__all__ = ["Integrator", "Segment", "SolveIvp", "FixedStepRK4", "as_integrator"]
+__all__ = ["Integrator", "Segment", "SolveIvp", "FixedStepRK4", "CompiledRK4", "as_integrator"]
 
 
 @dataclass
@@ -217,6 +217,169 @@ class FixedStepRK4:
         return Segment(t_b, y.copy(), _Hermite(ts, ys, fs), status, message,
                        [np.array(x) for x in t_ev],
                        [np.array(x).reshape(-1, y.size) for x in y_ev])
+
+
+class CompiledRK4:
+    """:class:`FixedStepRK4` with the steps in compiled code: the reduced plant's default.
+
+    The same scheme, steps, dense output and events as :class:`FixedStepRK4`;
+    each chunk's steps run in one call of
+    :func:`crank_slider.reduced_kernel.rk4_steps` (numba) on the reduced state
+    ``(z, z_dot, works)`` (``q = T z``: RK4 is linear, so the states are the
+    Python scheme's to rounding), and ``simulate`` takes the output signals
+    from :meth:`signals` (compiled too). Where the plant is not reduced, the
+    forcing does not compile (a user gas model or load function: the reason
+    is in :attr:`fallback_reason`), numba is missing or the state is not in
+    the basis' subspace, a chunk runs on :class:`FixedStepRK4` instead.
+
+    Events: an event with a ``linear`` attribute ``(indices, weights,
+    const)`` (g = weights @ y[indices] + const, as the crank-angle and
+    crank-speed events of :mod:`crank_slider.events` and simulate's stall
+    guard carry) is evaluated on the step ends' states vectorised; any other
+    event is called at every step end (Python, slower); zeros are located by
+    Brent's method on the dense output, as in :class:`FixedStepRK4`.
+
+    Parameters
+    ----------
+    step : float
+        Step in s, in (0, 0.01).
+    """
+
+    name = "RK4"
+
+    def __init__(self, step: float) -> None:
+        self._python = FixedStepRK4(step)
+        self.step = self._python.step
+        self.fallback_reason: str | None = None
+
+    def __repr__(self) -> str:
+        return f"CompiledRK4(step={self.step:.4g})"
+
+    def kernel(self, ode):
+        """The :class:`~crank_slider.reduced_kernel.ReducedKernel` of ``ode`` (made once per
+        PlantODE), or None with :attr:`fallback_reason` set."""
+        cache = ode.__dict__.get("_compiled_rk4")
+        if cache is not None:
+            self.fallback_reason = cache[1]
+            return cache[0]
+        from . import force_kernels as fk
+        from .reduced_kernel import ReducedKernel, kernels
+
+        rk, reason = None, None
+        if getattr(ode.plant, "basis", None) is None:
+            reason = "not a reduced plant"
+        elif kernels() is None:
+            reason = "numba is not available"
+        else:
+            try:
+                rk = ReducedKernel(ode.plant, ode.forcing)
+            except fk.ForcingNotCompilable as exc:
+                reason = f"forcing not compilable: {exc.reason}"
+        ode.__dict__["_compiled_rk4"] = (rk, reason)
+        self.fallback_reason = reason
+        return rk
+
+    def run_info(self, ode) -> dict:
+        """Stats for ``simulate``: ``compiled`` (every chunk compiled), the chunks run each
+        way and, if any ran in Python, why."""
+        self.kernel(ode)
+        done = _chunk_counts(ode)
+        out = {"compiled": done[1] == 0 and done[0] > 0, "compiled_chunks": done[0],
+               "python_chunks": done[1]}
+        if done[1]:
+            out["compiled_fallback"] = self.fallback_reason or "state outside the basis"
+        return out
+
+    def signals(self, ode, t, q, v) -> dict | None:
+        """Every output signal at the samples, compiled; None where :meth:`kernel` is None."""
+        rk = self.kernel(ode)
+        if rk is None or t.size == 0:
+            return None
+        return rk.signals(t, q, v)
+
+    def integrate(self, ode, t_span, y0, *, rtol=None, atol=None, events=()) -> Segment:
+        import time
+
+        from scipy.optimize import brentq
+
+        from .dynamics import BudgetExceeded
+
+        rk = self.kernel(ode)
+        yz0 = None if rk is None else rk.to_reduced(np.asarray(y0, dtype=float))
+        if yz0 is None:
+            _chunk_counts(ode)[1] += 1
+            return self._python.integrate(ode, t_span, y0, rtol=rtol, atol=atol, events=events)
+        _chunk_counts(ode)[0] += 1
+        t_a, t_b = float(t_span[0]), float(t_span[1])
+        n = max(1, int(np.ceil((t_b - t_a) / self.step - 1e-9)))
+        h = (t_b - t_a) / n
+        # the budget as PlantODE counts it: four right-hand sides a step, one at the start
+        ode.nfev += 4 * n + 1
+        if ode.max_nfev is not None and ode.nfev > ode.max_nfev:
+            raise BudgetExceeded(f"{ode.nfev} right-hand sides (budget max_nfev = "
+                                 f"{ode.max_nfev}) at t = {t_a:.6g} s")
+        status, k, ys, fs = rk.steps(t_a, t_b, n, yz0)
+        if ode._deadline is not None and time.perf_counter() > ode._deadline:
+            raise BudgetExceeded(f"wall time above the budget max_wall_time = "
+                                 f"{ode.max_wall_time:.3g} s at t = {t_b:.6g} s")
+        ts = t_a + h * np.arange(k + 1, dtype=float)
+        if k == n:
+            ts[-1] = t_b
+        yf = rk.to_full(ys[:k + 1])
+        ff = rk.to_full(fs[:k + 1])
+        events = list(events)
+        gs = [_event_values(ev, ts, yf) for ev in events]
+        t_ev: list[list[float]] = [[] for _ in events]
+        y_ev: list[list[np.ndarray]] = [[] for _ in events]
+        for j in range(1, k + 1):
+            stop_at = None
+            for i, ev in enumerate(events):
+                g_old, g_new = gs[i][j - 1], gs[i][j]
+                d = getattr(ev, "direction", 0)
+                crossed = (g_old < 0 <= g_new and d >= 0) or (g_old > 0 >= g_new and d <= 0)
+                if not crossed or g_old == 0:
+                    continue
+                dense = _Hermite(ts[j - 1:j + 1], yf[j - 1:j + 1], ff[j - 1:j + 1])
+                te = brentq(lambda tt, ev=ev, dense=dense: float(ev(tt, dense(tt)[:, 0])),
+                            ts[j - 1], ts[j], xtol=1e-14 * max(1.0, abs(ts[j])))
+                ye = dense(te)[:, 0]
+                t_ev[i].append(te)
+                y_ev[i].append(ye)
+                term = getattr(ev, "terminal", False)
+                count = (1 if term else 0) if isinstance(term, (bool, np.bool_)) else int(term)
+                if count and len(t_ev[i]) >= count and (stop_at is None or te < stop_at[0]):
+                    stop_at = (te, ye)
+            if stop_at is not None:
+                te, ye = stop_at
+                return Segment(te, ye, _Hermite(ts[:j + 1], yf[:j + 1], ff[:j + 1]), 1,
+                               "a termination event occurred", [np.array(x) for x in t_ev],
+                               [np.array(x).reshape(-1, yf.shape[1]) for x in y_ev])
+        t_evs = [np.array(x) for x in t_ev]
+        y_evs = [np.array(x).reshape(-1, yf.shape[1]) for x in y_ev]
+        if status == -1:
+            return Segment(ts[-1], yf[-1], _Hermite(ts, yf, ff), -1,
+                           f"non-finite state at t = {ts[-1] + h:.6g} s (step {h:.3g} s "
+                           "beyond the stability limit?)", t_evs, y_evs)
+        if status == -2:
+            return Segment(ts[-1], yf[-1], _Hermite(ts, yf, ff), -1,
+                           f"singular reduced KKT matrix near t = {ts[-1]:.6g} s", t_evs, y_evs)
+        return Segment(t_b, yf[-1].copy(), _Hermite(ts, yf, ff), 0,
+                       "reached the end of the chunk", t_evs, y_evs)
+
+
+def _chunk_counts(ode) -> list[int]:
+    """[compiled, Python] chunks run so far on ``ode`` (one PlantODE per simulate run)."""
+    return ode.__dict__.setdefault("_compiled_rk4_chunks", [0, 0])
+
+
+def _event_values(ev, ts: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """g at the step ends (m,): vectorised for an event with ``linear = (indices, weights,
+    const)``, else one call per step end."""
+    lin = getattr(ev, "linear", None)
+    if lin is not None:
+        idx, w, c = lin
+        return ys[:, idx] @ np.asarray(w, dtype=float) + float(c)
+    return np.array([float(ev(t, y)) for t, y in zip(ts, ys, strict=True)])
 
 
 class _Hermite:

@@ -687,9 +687,11 @@ class CrankSlider:
         results.
         """
         if self.basis is not None:
-            from .integrators import FixedStepRK4
+            from .integrators import CompiledRK4
 
-            return FixedStepRK4(self.reduced_step), 1e-4
+            # the same RK4 with its steps and signals compiled where the forcing
+            # compiles (FixedStepRK4 chunk by chunk otherwise; stats["compiled"])
+            return CompiledRK4(self.reduced_step), 1e-4
         return ("Radau", 1e-4) if self.elastic else ("DOP853", 1e-10)
 
     #: omega_max * step of the reduced plant's default RK4 (stability limit 2.83)

@@ -479,6 +479,8 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
 
         stall.terminal = True
         stall.direction = -1
+        c_idx, c_w = plant.crank_projection()
+        stall.linear = (c_idx + nq, sign * c_w, -floor)  # the same g, for compiled loops
         guard_events.append(stall)
     remaining = [_terminal_count(ev) for ev in user_events]
     t_events: list[list[float]] = [[] for _ in user_events]
@@ -592,6 +594,8 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
     stats["njev"] = max(stats["njev"], ode.njev)
     stats["max_solver_iterations"] = ode.max_solver_iterations
     stats["method"] = integrator.name
+    if hasattr(integrator, "run_info"):
+        stats.update(integrator.run_info(ode))
     stats["rtol"], stats["atol"] = rtol, float(atol)
     stats["max_nfev"], stats["max_wall_time"] = max_nfev, max_wall_time
     if start_info is not None:
@@ -607,10 +611,13 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
         y_out = np.zeros((0, y0.size))
     q_out, v_out = y_out[:, :nq], y_out[:, nq:nq + nv]
     works = {f"work_{k}": y_out[:, nq + nv + j].copy() for j, k in enumerate(WORK_NAMES)}
-    if outputs == "all":
+    # an integrator may compute the signals itself (CompiledRK4: compiled, same values)
+    fast = getattr(integrator, "signals", None) if outputs == "all" else None
+    signals = fast(ode, t_out, q_out, v_out) if fast is not None else None
+    if signals is None and outputs == "all":
         signals = _signals(plant, t_out, q_out, v_out, gas_model, pcc, load_fn, load_desc,
                            friction)
-    else:
+    elif signals is None:
         signals = _sensor_signals(plant, q_out)
     signals.update(works)
     stats["wall_time"] = time.perf_counter() - wall
@@ -683,6 +690,8 @@ def _with_terminal(ev, remaining: int):
 
     g.terminal = remaining if remaining > 0 else False
     g.direction = getattr(ev, "direction", 0)
+    if getattr(ev, "linear", None) is not None:
+        g.linear = ev.linear
     return g
 
 

@@ -29,7 +29,6 @@ functions run as plain Python (slowly, but with the same results).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
@@ -111,7 +110,8 @@ class TreeArrays(NamedTuple):
     Kz, Cz : (nr, nr)
         T^T K T and T^T C T: stiffness and damping on the reduced coordinates.
     ints : (8,) int
-        nj, nr, nc, i_crank, i_piston, 2 nc (first station frame), 0, 0.
+        nj, nr, nc, i_crank, i_piston, 2 nc (first station frame), the piston's
+        index in ``dep``, 0.
     floats : (4,)
         Baumgarte Kp (1/s^2), Kd (1/s), piston area (m^2), 0.
     dep, crank_col : (nc3,) int, (1,) int
@@ -121,6 +121,10 @@ class TreeArrays(NamedTuple):
         theta = p_theta @ z (the plant's mass-weighted mean crank rotation).
     p_modes : (n_modes, nr)
         Modal coordinates q_i = p_modes[i] @ z.
+    pth_q, pm_q : (nj,), (n_modes, nj)
+        The same on joint vectors (theta = pth_q @ q).
+    C : (nj, nj)
+        Joint damping matrix (N m s/rad, N s/m).
     """
 
     parent: np.ndarray
@@ -155,6 +159,9 @@ class TreeArrays(NamedTuple):
     crank_col: np.ndarray
     p_theta: np.ndarray
     p_modes: np.ndarray
+    pth_q: np.ndarray
+    pm_q: np.ndarray
+    C: np.ndarray
 
 
 class TreeWork(NamedTuple):
@@ -314,7 +321,9 @@ def export_tree(plant: CrankSlider, T: np.ndarray | None = None) -> TreeArrays:
     md = plant.modes()
     pm = np.zeros((plant.n_output_modes, nj))
     pm[:, md.dofs] = plant._p_modes[:plant.n_output_modes]
-    ints = np.array([nj, nr, nc, plant.i_crank, plant.i_piston, 2 * nc, 0, 0], dtype=np.int64)
+    ip_dep = list(int(i) for i in plant.dependent).index(plant.i_piston)
+    ints = np.array([nj, nr, nc, plant.i_crank, plant.i_piston, 2 * nc, ip_dep, 0],
+                    dtype=np.int64)
     floats = np.array([float(kp), float(kd), float(plant.params.piston_area), 0.0])
     c = np.ascontiguousarray
     massive = ((mass != 0.0) | np.any(inertia != 0.0, axis=(1, 2))).astype(np.int64)
@@ -325,11 +334,13 @@ def export_tree(plant: CrankSlider, T: np.ndarray | None = None) -> TreeArrays:
         k = int(np.argmax(np.abs(axis[i])))
         if abs(axis[i, k]) == 1.0 and np.count_nonzero(axis[i]) == 1:
             ax_k[i], ax_sign[i] = k, axis[i, k]
-    return TreeArrays(parent, kind, c(axis), c(pl_R), c(pl_p), pl_eye, ax_k, ax_sign, mass, c(com), c(inertia),
+    return TreeArrays(parent, kind, c(axis), c(pl_R), c(pl_p), pl_eye, ax_k, ax_sign, mass,
+                      c(com), c(inertia),
                       massive, T,
                       tnz, tnz_n, act, act_n, act_par, fr_joint, c(fr_R), c(fr_p),
                       np.array(m.gravity.linear, dtype=float), k_idx, k_val, c(kz), c(cz),
-                      ints, floats, dep, crank_col, c(pth @ T), c(pm @ T))
+                      ints, floats, dep, crank_col, c(pth @ T), c(pm @ T), pth, c(pm),
+                      c(plant.damping_matrix()))
 
 
 def new_work(tr: TreeArrays) -> TreeWork:
@@ -759,23 +770,24 @@ def _gauss_solve(K, n):
 
 
 @_njit
-def energies(tr, w, zd):
-    """(kinetic, gravity potential, spring energy) in J at the last :func:`tree_pass`
-    and :func:`mass_reduced`: 1/2 zd^T Mz zd, Pinocchio's -sum m g . c, 1/2 sum k q^2."""
-    nr = tr.ints[1]
-    ke = 0.0
-    for a in range(nr):
-        s = 0.0
-        for b in range(nr):
-            s += w.Mz[a, b] * zd[b]
-        ke += zd[a] * s
+def energies(tr, w):
+    """(kinetic, gravity potential, spring energy) in J at the last :func:`tree_pass`:
+    1/2 sum_b V_b . (I_b V_b) (Pinocchio's computeKineticEnergy), Pinocchio's
+    -sum m g . c (computePotentialEnergy), 1/2 sum k q^2."""
     g = tr.gravity
+    V = w.V
+    ke = 0.0
     pe = 0.0
     nj = tr.ints[0]
     for i in range(nj):
-        m = tr.mass[i]
         if tr.massive[i]:
-            pe -= m * (g[0] * w.cw[i, 0] + g[1] * w.cw[i, 1] + g[2] * w.cw[i, 2])
+            m = tr.mass[i]
+            cx, cy, cz = w.cw[i, 0], w.cw[i, 1], w.cw[i, 2]
+            h = _momentum(m, cx, cy, cz, w.Icw[i], V[i, 0], V[i, 1], V[i, 2], V[i, 3],
+                          V[i, 4], V[i, 5])
+            for a in range(6):
+                ke += V[i, a] * h[a]
+            pe -= m * (g[0] * cx + g[1] * cy + g[2] * cz)
     se = 0.0
     for k in range(tr.k_idx.size):
         x = w.q[tr.k_idx[k]]
@@ -788,7 +800,6 @@ def station_accelerations(tr, w, zdd, out):
     """Angular accelerations about K (rad/s^2) of the 5 stations (out (5,)) for reduced
     accelerations zdd, at the last :func:`tree_pass`: bias plus J T zdd."""
     f_st = tr.ints[5]
-    nr = tr.ints[1]
     for k in range(5):
         j = tr.fr_joint[f_st + k]
         s = w.A[j, 5]
