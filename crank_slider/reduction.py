@@ -54,6 +54,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from .plant import CrankSlider
 
 __all__ = ["ModalReduction", "ReducedBasis", "build_basis", "reduced_dynamics",
+           "reduced_dynamics_reference",
            "reduced_coupled_modes"]
 
 StaticCorrection = Literal["none", "pin"]
@@ -231,6 +232,48 @@ def _pin_static_shapes(plant: CrankSlider, n_kept: int) -> list[np.ndarray]:
 def reduced_dynamics(plant: CrankSlider, q: np.ndarray, v: np.ndarray, tau: np.ndarray, *,
                      kinematics_ready: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Joint accelerations (nv,) and closure forces (rows,) of the reduced plant.
+
+    Solves ``[Mz  Gz^T; Gz 0] [z_ddot; -lambda] = [T^T (tau - h); b]`` with
+    Mz = T^T M T, h the nonlinear effects (gravity included), Gz = G T and
+    b = -gamma - Kd G v - Kp e the closures' stabilised acceleration
+    condition. Computed by the compiled kernels of
+    :mod:`crank_slider.tree_kernel` on the plant's own Pinocchio model (the
+    same code as the compiled RK4 loop's right-hand side: one definition);
+    :func:`reduced_dynamics_reference` is the same through Pinocchio's
+    algorithms, the tests' reference.
+
+    Parameters
+    ----------
+    q, v : ndarray, shape (nv,)
+        State in the subspace (rad, m; rad/s, m/s).
+    tau : ndarray, shape (nv,)
+        Generalized forces, gravity excluded (N m, N).
+    kinematics_ready : bool
+        Accepted for compatibility (the kernels run their own kinematics pass).
+    """
+    from .reduced_kernel import tree_arrays
+    from .tree_kernel import dynamics_at, new_work
+
+    tr = tree_arrays(plant)
+    scratch = plant.__dict__.get("_tree_scratch")
+    if scratch is None:
+        nr, nc3 = int(tr.ints[1]), 3 * int(tr.ints[2])
+        scratch = (new_work(tr), np.zeros(plant.nv), np.zeros(nr), np.zeros(nc3))
+        plant.__dict__["_tree_scratch"] = scratch
+    w, hj, zdd, lam = scratch
+    t = plant.basis.T
+    info = dynamics_at(tr, w, hj, np.ascontiguousarray(q, dtype=float),
+                       np.ascontiguousarray(v, dtype=float), t.T @ tau, zdd, lam)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"singular reduced KKT matrix (pivot {info}) at "
+                                    f"crank angle {float(q[plant.i_crank]):.6g} rad")
+    return t @ zdd, lam.copy()
+
+
+def reduced_dynamics_reference(plant: CrankSlider, q: np.ndarray, v: np.ndarray, tau: np.ndarray, *,
+                     kinematics_ready: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`reduced_dynamics` through Pinocchio (CRBA, NLE, frame Jacobians, LAPACK gesv):
+    the reference the tests check the compiled kernels against (not used by the plant).
 
     Solves ``[Mz  Gz^T; Gz 0] [z_ddot; -lambda] = [T^T (tau - h); b]`` with
     Mz = T^T M T (CRBA), h the nonlinear effects, Gz = G T and b = -gamma -

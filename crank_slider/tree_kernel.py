@@ -37,6 +37,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from .plant import CrankSlider
 
 __all__ = ["TreeArrays", "TreeWork", "export_tree", "new_work", "tree_pass", "nle_reduced",
+           "dynamics_at",
            "mass_reduced", "reduced_accelerations", "energies", "station_accelerations",
            "numba_available", "KIND_REVOLUTE", "KIND_PRISMATIC"]
 
@@ -808,3 +809,15 @@ def station_accelerations(tr, w, zdd, out):
             s += w.Jr[j, 5, c] * zdd[c]
         out[k] = s
     return out
+
+
+@_njit
+def dynamics_at(tr, w, hj, q, v, tau_z, zdd, lam):
+    """The reduced dynamics at joint state (q, v) (in the basis' subspace) under reduced
+    generalized forces tau_z (nr,) (T^T tau, gravity excluded): :func:`tree_pass`,
+    :func:`nle_reduced`, :func:`mass_reduced` and :func:`reduced_accelerations` in one
+    call. Writes zdd (nr,) and lam (3 nc,); returns 0 or the singular pivot."""
+    tree_pass(tr, q, v, w)
+    nle_reduced(tr, w, hj)
+    mass_reduced(tr, w)
+    return reduced_accelerations(tr, w, tau_z, zdd, lam)

@@ -1,0 +1,139 @@
+"""The compiled RK4 loop of the reduced plant against the Python path it replaces.
+
+References: :class:`FixedStepRK4` on :class:`PlantODE` (Pinocchio-free now
+only in its accelerations, its forces from ``plant.applied_forces``) for the
+states, :func:`evaluate_signals` (Pinocchio kinematics, the Python force
+path) for the signals, and the run's own statuses for events and failures.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from crank_slider import CrankSlider, EngineParameters, simulate
+from crank_slider.dynamics import Forcing, PlantODE
+from crank_slider.events import crank_angle_event
+from crank_slider.integrators import CompiledRK4, FixedStepRK4
+from crank_slider.reduced_kernel import SIGNAL_NAMES
+from crank_slider.simulate import evaluate_signals
+
+P0 = EngineParameters.default()
+W = 150.0
+
+
+@pytest.fixture(scope="module")
+def reduced():
+    return CrankSlider(P0, reduction="modal")
+
+
+@pytest.fixture(scope="module")
+def firing_pair(reduced):
+    # 40 deg around firing TDC with a load: the compiled default and the
+    # Python FixedStepRK4 at the same step, same start
+    kw = dict(theta0=math.radians(350), theta_dot0=W, load=31.0)
+    t_end = math.radians(40) / W
+    rc = simulate(reduced, (0.0, t_end), **kw)
+    rp = simulate(reduced, (0.0, t_end), method=FixedStepRK4(reduced.reduced_step), **kw)
+    return rc, rp, kw
+
+
+def test_default_is_compiled_and_matches_the_python_scheme(reduced, firing_pair):
+    rc, rp, _ = firing_pair
+    assert isinstance(reduced.default_integrator[0], CompiledRK4)
+    assert rc.success and rp.success
+    assert rc.stats["compiled"] is True and rc.stats["python_chunks"] == 0
+    assert "compiled" not in rp.stats
+    assert np.array_equal(rc.t, rp.t)
+    assert rc.stats["nfev"] == rp.stats["nfev"]
+    # same scheme on (T z, T z_dot) instead of (q, v): rounding only. The
+    # joint states to 1e-10 of their scale, the modal coordinates (small
+    # differences of joint angles, amplified by ~100 lightly damped steps)
+    # to 1e-7 of their amplitude; measured 1e-15 and 1.4e-10
+    for a, b in ((rc.q, rp.q), (rc.v, rp.v)):
+        assert np.max(np.abs(a - b)) < 1e-10 * np.max(np.abs(b))
+    for k in ("q1", "q2", "q3", "q4", "y3"):
+        amp = np.max(np.abs(rp.signals[k]))
+        assert np.max(np.abs(rc.signals[k] - rp.signals[k])) < 1e-7 * amp, k
+    # the works are the same quadratures
+    for k in ("work_gas", "work_load", "work_damping", "work_ring_viscous"):
+        scale = np.max(np.abs(rp.signals[k]))
+        assert np.max(np.abs(rc.signals[k] - rp.signals[k])) < 1e-9 * scale, k
+
+
+def test_compiled_signals_equal_evaluate_signals_on_the_same_states(reduced, firing_pair):
+    # same names; same values to 1e-9 relative (the Pinocchio path and the
+    # kernels differ by round-off, ~1e-13 measured), except the closure
+    # residual, which is round-off itself (1e-17 m): to 1e-15 m absolute
+    rc, _, kw = firing_pair
+    ref = evaluate_signals(reduced, rc.t, rc.q, rc.v, load=kw["load"])
+    assert set(SIGNAL_NAMES) | {k for k in rc.signals if k.startswith("work_")} \
+        == set(rc.signals)
+    assert set(ref) == set(SIGNAL_NAMES)
+    for k in SIGNAL_NAMES:
+        if k == "constraint_residual":
+            assert np.max(np.abs(rc.signals[k] - ref[k])) < 1e-15
+            continue
+        scale = max(np.max(np.abs(ref[k])), 1e-300)
+        assert np.max(np.abs(rc.signals[k] - ref[k])) <= 1e-9 * scale, k
+
+
+def test_uncompilable_forcing_falls_back_to_python_with_the_same_result(reduced):
+    # a load given as a Python function of time cannot be compiled: the
+    # default integrator runs FixedStepRK4 and says so; the same constant
+    # load as a number runs compiled; both the same to rounding (1e-10)
+    t_end = math.radians(10) / W
+    r_fun = simulate(reduced, (0.0, t_end), theta_dot0=W, load=lambda t: 31.0)
+    r_num = simulate(reduced, (0.0, t_end), theta_dot0=W, load=31.0)
+    assert r_fun.success and r_num.success
+    assert r_fun.stats["compiled"] is False and r_fun.stats["compiled_chunks"] == 0
+    assert "Python callable" in r_fun.stats["compiled_fallback"]
+    assert r_num.stats["compiled"] is True
+    assert np.max(np.abs(r_fun.q - r_num.q)) < 1e-10 * np.max(np.abs(r_num.q))
+    assert np.max(np.abs(r_fun.T_f - r_num.T_f)) < 1e-9 * np.max(np.abs(r_num.T_f))
+
+
+def test_crank_angle_event_in_the_compiled_loop(reduced):
+    # a terminal crank-angle event (linear: evaluated vectorised) stops the
+    # compiled run at 30 deg to the locator's tolerance (1e-9 rad), last
+    # sample the event state; a user's own event without ``linear`` (the
+    # same angle read from a state through the plant) gives the same time
+    ev = crank_angle_event(reduced, math.radians(30.0))
+    assert ev.linear is not None
+    t_end = math.radians(60) / W
+    r = simulate(reduced, (0.0, t_end), theta_dot0=W, events=ev)
+    assert r.status == 1 and r.stats["compiled"] is True
+    assert r.theta[-1] == pytest.approx(math.radians(30.0), abs=1e-9)
+    assert r.t[-1] == pytest.approx(r.t_events[0][0], abs=1e-15)
+    idx, w = reduced.crank_projection()
+
+    def mine(t, y):
+        return float(w @ y[idx]) - math.radians(30.0)
+
+    mine.terminal = True
+    mine.direction = 1
+    r2 = simulate(reduced, (0.0, t_end), theta_dot0=W, events=mine)
+    assert r2.status == 1 and r2.stats["compiled"] is True
+    assert r2.t_events[0][0] == pytest.approx(r.t_events[0][0], abs=1e-14)
+
+
+def test_stall_nonfinite_and_budget_are_failures(reduced):
+    # a huge load stops the crank: the stall guard (a linear event in the
+    # loop) reports status -2; an overflowing state: status -1; a
+    # right-hand-side budget below one chunk's: status -3
+    t_end = math.radians(90) / W
+    r = simulate(reduced, (0.0, t_end), theta_dot0=W, load=3e4, gas=None, start="zero")
+    assert r.status == -2 and "below 0.1 of the initial speed" in r.message
+    assert r.stats["compiled"] is True
+    # the loop itself: a state whose squares overflow (speeds of 1e160
+    # rad/s) ends the chunk as a failure with the last finite state
+    ode = PlantODE(reduced, Forcing(None, P0.crankcase_pressure, 0.0, False))
+    q, v = reduced.assemble(0.3, W)
+    y0 = np.concatenate([q, 1e158 * v, np.zeros(ode.nw)])
+    seg = CompiledRK4(reduced.reduced_step).integrate(ode, (0.0, 1e-3), y0)
+    assert seg.status == -1 and "non-finite" in seg.message
+    assert np.all(np.isfinite(seg.y_end))
+    r = simulate(reduced, (0.0, t_end), theta_dot0=W, max_nfev=50)
+    assert r.status == -3
