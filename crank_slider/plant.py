@@ -435,6 +435,10 @@ class CrankSlider:
     def project_position(self, q: np.ndarray, *, tol: float = 1e-14,
                          max_iter: int = 50) -> np.ndarray:
         """Move the dependent joints of ``q`` onto the closures (Newton)."""
+        if self.basis is not None:  # the same steps, compiled (crank_slider.tree_kernel)
+            from .reduced_kernel import project
+
+            return project(self, q, None, tol=tol, max_iter=max_iter)[0]
         q = np.array(q, dtype=float)
         for _ in range(max_iter):
             res = self.closure_residual(q)
@@ -450,6 +454,10 @@ class CrankSlider:
 
     def project_velocity(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Dependent joint velocities of ``v`` made consistent with the closures."""
+        if self.basis is not None:  # v[dep] -= G_dep^-1 G v: the same, compiled
+            from .reduced_kernel import project
+
+            return project(self, q, v, tol=np.inf, max_iter=0)[1]
         s = self.null_space(q)
         return s @ np.asarray(v, dtype=float)[self.independent]
 

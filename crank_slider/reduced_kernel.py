@@ -39,6 +39,7 @@ from .tree_kernel import (
     mass_reduced,
     new_work,
     nle_reduced,
+    project_state,
     reduced_accelerations,
     station_accelerations,
     tree_pass,
@@ -49,7 +50,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from .plant import CrankSlider
 
 __all__ = ["ReducedKernel", "SIGNAL_NAMES", "reduced_rhs", "rk4_steps", "signals_at",
-           "kernels", "tree_arrays", "N_WORKS"]
+           "kernels", "tree_arrays", "N_WORKS", "project"]
 
 N_WORKS = 9  # len(WORK_NAMES): gas, load, six friction terms, damping
 _FRICTION = ("ring_boundary", "ring_viscous", "skirt", "valve_train", "auxiliaries",
@@ -188,7 +189,8 @@ def signals_at(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, ts, Q, V, out):
     acc = np.zeros(5)
     s_dep = np.zeros(nc3)
     sys = np.zeros((nc3, nc3 + 1))
-    tj = np.zeros(nj)
+    zz = np.zeros(nr)
+    zzd = np.zeros(nr)
     nm = tr.pm_q.shape[0]
     for n in range(ts.size):
         q = Q[n]
@@ -201,24 +203,23 @@ def signals_at(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, ts, Q, V, out):
             theta_dot += tr.pth_q[i] * v[i]
         applied_scalars(consts, gas_tab, ts[n], w.ang[_PIN], w.w_st[_PIN], v[ip], theta,
                         theta_dot, fo)
-        # tau = springs + damping (joint space), then T^T tau + jz^T torques + piston
-        for i in range(nj):
+        # T^T tau: T^T (-K q - C v) = -Kz z - Cz z_dot (the samples are in the subspace:
+        # z = T_pinv q), the station torques jz^T torques, the piston force
+        for c in range(nr):
             s = 0.0
-            for j in range(nj):
-                s -= tr.C[i, j] * v[j]
-            tj[i] = s
-        for k in range(tr.k_idx.size):
-            tj[tr.k_idx[k]] -= tr.k_val[k] * q[tr.k_idx[k]]
-        tj[ip] += fo[OUT_F_PISTON]
+            sd = 0.0
+            for i in range(nj):
+                s += tr.T_pinv[c, i] * q[i]
+                sd += tr.T_pinv[c, i] * v[i]
+            zz[c] = s
+            zzd[c] = sd
         for a in range(nr):
-            s = 0.0
+            s = T[ip, a] * fo[OUT_F_PISTON]
+            for b in range(nr):
+                s -= tr.Kz[a, b] * zz[b] + tr.Cz[a, b] * zzd[b]
             for k in range(5):
                 s += w.jz[k, a] * fo[OUT_TORQUES + k]
             tau_z[a] = s
-        for i in range(nj):
-            for kk in range(tr.tnz_n[i]):
-                c = tr.tnz[i, kk]
-                tau_z[c] += T[i, c] * tj[i]
         nle_reduced(tr, w, hj)
         mass_reduced(tr, w)
         if reduced_accelerations(tr, w, tau_z, zdd, lam) != 0:
@@ -319,6 +320,58 @@ def tree_arrays(plant: CrankSlider):
     return tr
 
 
+def _compiled_forcing(plant: CrankSlider, forcing: Forcing):
+    """compile_forcing, remembered per plant for the last few forcings with the same gas
+    table object, crankcase pressure, friction flag and constant load (packing the
+    1441-row gas table costs ~20 ms, a quarter of a cycle's budget at real time)."""
+    table = fk._table_of(forcing.gas) if forcing.gas is not None else None
+    load = forcing.load
+    if (forcing.gas is not None and table is None) or isinstance(load, bool) \
+            or not isinstance(load, (int, float)):
+        return fk.compile_forcing(plant, forcing)  # raises for the uncompilable; no cache
+    key = (id(table), float(forcing.crankcase_pressure), bool(forcing.friction), float(load))
+    cache = plant.__dict__.setdefault("_forcing_cache", {})
+    hit = cache.get(key)
+    if hit is not None and hit[0] is table:  # the table held: its id cannot be reused
+        return hit[1]
+    cf = fk.compile_forcing(plant, forcing)
+    if len(cache) >= 8:
+        cache.pop(next(iter(cache)))
+    cache[key] = (table, cf)
+    return cf
+
+
+def _scratch(plant: CrankSlider):
+    """(TreeArrays, TreeWork) of the plant for the Python-called kernels (made once)."""
+    s = plant.__dict__.get("_tree_work")
+    if s is None:
+        tr = tree_arrays(plant)
+        s = (tr, new_work(tr))
+        plant.__dict__["_tree_work"] = s
+    return s
+
+
+def project(plant: CrankSlider, q: np.ndarray, v: np.ndarray | None, *, tol: float = 1e-14,
+            max_iter: int = 50) -> tuple[np.ndarray, np.ndarray | None]:
+    """A reduced plant's (q, v) moved onto the closures (compiled
+    :func:`~crank_slider.tree_kernel.project_state`): the Newton steps of
+    ``CrankSlider.project_position`` on the dependent joints (the basis' unit
+    columns) to ``tol`` (m) in at most ``max_iter`` steps, then, if v is given,
+    the dependent velocities of ``project_velocity``. Raises AssemblyError as
+    project_position does (residual above 1e3 tol after max_iter steps)."""
+    from .plant import AssemblyError
+
+    tr, w = _scratch(plant)
+    q = np.array(q, dtype=float)
+    vv = np.zeros_like(q) if v is None else np.array(v, dtype=float)
+    info = np.zeros(2)
+    if project_state(tr, w, q, vv, float(tol), int(max_iter), info) != 0:
+        raise np.linalg.LinAlgError("singular closure Jacobian on the dependent joints")
+    if not info[1] < 1e3 * tol:
+        raise AssemblyError(f"closure residual {info[1]:.3g} m after {max_iter} Newton steps")
+    return q, (None if v is None else vv)
+
+
 class ReducedKernel:
     """A reduced plant and a forcing, ready for the compiled kernels.
 
@@ -344,7 +397,7 @@ class ReducedKernel:
             raise ValueError("ReducedKernel needs a reduced plant (reduction='modal')")
         self.plant = plant
         self.forcing = forcing
-        self.cf = fk.compile_forcing(plant, forcing)
+        self.cf = _compiled_forcing(plant, forcing)
         self.tr = tree_arrays(plant)
         k = kernels()
         self.compiled = k is not None

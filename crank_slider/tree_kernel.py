@@ -37,7 +37,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from .plant import CrankSlider
 
 __all__ = ["TreeArrays", "TreeWork", "export_tree", "new_work", "tree_pass", "nle_reduced",
-           "dynamics_at",
+           "dynamics_at", "project_state",
            "mass_reduced", "reduced_accelerations", "energies", "station_accelerations",
            "numba_available", "KIND_REVOLUTE", "KIND_PRISMATIC"]
 
@@ -118,14 +118,16 @@ class TreeArrays(NamedTuple):
     dep, crank_col : (nc3,) int, (1,) int
         Reduced columns of the dependent joints and of the crank joint
         (unit columns of T).
+    dep_q : (nc3,) int
+        The dependent joints themselves (``plant.dependent``).
     p_theta : (nr,)
         theta = p_theta @ z (the plant's mass-weighted mean crank rotation).
     p_modes : (n_modes, nr)
         Modal coordinates q_i = p_modes[i] @ z.
     pth_q, pm_q : (nj,), (n_modes, nj)
         The same on joint vectors (theta = pth_q @ q).
-    C : (nj, nj)
-        Joint damping matrix (N m s/rad, N s/m).
+    T_pinv : (nr, nj)
+        A left inverse of T (z = T_pinv q in the subspace).
     """
 
     parent: np.ndarray
@@ -157,12 +159,13 @@ class TreeArrays(NamedTuple):
     ints: np.ndarray
     floats: np.ndarray
     dep: np.ndarray
+    dep_q: np.ndarray
     crank_col: np.ndarray
     p_theta: np.ndarray
     p_modes: np.ndarray
     pth_q: np.ndarray
     pm_q: np.ndarray
-    C: np.ndarray
+    T_pinv: np.ndarray
 
 
 class TreeWork(NamedTuple):
@@ -340,8 +343,9 @@ def export_tree(plant: CrankSlider, T: np.ndarray | None = None) -> TreeArrays:
                       massive, T,
                       tnz, tnz_n, act, act_n, act_par, fr_joint, c(fr_R), c(fr_p),
                       np.array(m.gravity.linear, dtype=float), k_idx, k_val, c(kz), c(cz),
-                      ints, floats, dep, crank_col, c(pth @ T), c(pm @ T), pth, c(pm),
-                      c(plant.damping_matrix()))
+                      ints, floats, dep, np.asarray(plant.dependent, dtype=np.int64),
+                      crank_col, c(pth @ T), c(pm @ T), pth, c(pm),
+                      c(np.linalg.pinv(T)))
 
 
 def new_work(tr: TreeArrays) -> TreeWork:
@@ -821,3 +825,44 @@ def dynamics_at(tr, w, hj, q, v, tau_z, zdd, lam):
     nle_reduced(tr, w, hj)
     mass_reduced(tr, w)
     return reduced_accelerations(tr, w, tau_z, zdd, lam)
+
+
+@_njit
+def project_state(tr, w, q, v, tol, max_iter, info):
+    """Move (q, v) onto the closures in place, as ``CrankSlider.project_position`` and
+    ``project_velocity`` do: Newton steps on the dependent joints until the largest
+    closure residual is below ``tol`` (m), then the dependent velocities that
+    make G v = 0. info[0] = Newton steps, info[1] = the residual (m) before the
+    velocity step; returns 0, or 1 for a singular dependent block."""
+    nc3 = 3 * tr.ints[2]
+    K = np.empty((nc3, nc3 + 1))
+    r = 0.0
+    it = 0
+    for it in range(max_iter + 1):
+        tree_pass(tr, q, v, w)
+        r = 0.0
+        for a in range(nc3):
+            if abs(w.res[a]) > r:
+                r = abs(w.res[a])
+        if r < tol or it == max_iter:
+            break
+        for a in range(nc3):
+            for b in range(nc3):
+                K[a, b] = w.G[a, tr.dep[b]]
+            K[a, nc3] = w.res[a]
+        if _gauss_solve(K, nc3) != 0:
+            return 1
+        for b in range(nc3):
+            q[tr.dep_q[b]] -= K[b, nc3]
+    info[0] = it
+    info[1] = r
+    # velocities: G v = 0 by the dependent joints (the last pass is at this q)
+    for a in range(nc3):
+        for b in range(nc3):
+            K[a, b] = w.G[a, tr.dep[b]]
+        K[a, nc3] = w.Gv[a]
+    if _gauss_solve(K, nc3) != 0:
+        return 1
+    for b in range(nc3):
+        v[tr.dep_q[b]] -= K[b, nc3]
+    return 0
