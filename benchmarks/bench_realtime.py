@@ -16,8 +16,13 @@ and wall time above CPU time means the run was descheduled.
 decompositions (counts), and the output signals (``evaluate_signals`` on
 the run's own samples, timed alone).
 
+``reduced_compiled`` (``--reduced-only``) measures the reduced plant's
+default, the compiled RK4 loop (:class:`~crank_slider.integrators.CompiledRK4`),
+by itself: real-time factor, the split between compiled steps, compiled
+signals and Python, and the cost of one compiled right-hand side.
+
 Usage: ``python benchmarks/bench_realtime.py [--repeats 3] [--skip-old]
-[--anatomy-only]``; writes ``benchmarks/realtime.json``.
+[--anatomy-only | --reduced-only] [--out FILE]``; writes ``benchmarks/realtime.json``.
 """
 
 from __future__ import annotations
@@ -109,6 +114,82 @@ def anatomy(plant, log=print, **kw) -> dict:
     return out
 
 
+def reduced_compiled(repeats: int = 3, log=print) -> dict:
+    """The reduced plant's default (compiled RK4) at 1432 rpm, one cycle: real-time factor,
+    wall and CPU, best of ``repeats`` in this process (numba's compile / cache load
+    happens in the warm-up run before), and where its time goes: the compiled steps,
+    the compiled signals and the Python around them (projections, dense output,
+    events), each summed over the run; the cost of one compiled right-hand side
+    (timed alone in the compiled loop, best of 5); and, for the ratio, the same run
+    on the Python FixedStepRK4 over 1/8 of the cycle."""
+    import numpy as np
+
+    import crank_slider.reduced_kernel as rkm
+    from crank_slider.integrators import FixedStepRK4
+
+    reduced = CrankSlider(EngineParameters.default(), reduction="modal")
+    simulate(reduced, (0.0, T / 50), theta_dot0=W)  # warm: numba cache, basis, step
+    spent = {"steps": 0.0, "signals": 0.0}
+    steps0, signals0 = rkm.ReducedKernel.steps, rkm.ReducedKernel.signals
+
+    def timed(fn, key):
+        def wrapper(self, *a):
+            t0 = time.perf_counter()
+            try:
+                return fn(self, *a)
+            finally:
+                spent[key] += time.perf_counter() - t0
+        return wrapper
+
+    rows = []
+    rkm.ReducedKernel.steps = timed(steps0, "steps")
+    rkm.ReducedKernel.signals = timed(signals0, "signals")
+    try:
+        for _ in range(repeats):
+            spent.update(steps=0.0, signals=0.0)
+            row = _run(reduced, 1)
+            row.update(steps_s=spent["steps"], signals_s=spent["signals"],
+                       python_s=row["wall_best_s"] - spent["steps"] - spent["signals"])
+            rows.append(row)
+    finally:
+        rkm.ReducedKernel.steps, rkm.ReducedKernel.signals = steps0, signals0
+    best = min(rows, key=lambda r: r["wall_best_s"])
+    best = dict(best, walls=[r["wall_best_s"] for r in rows],
+                cpus=[r["cpu_of_best_s"] for r in rows],
+                real_time_factor_cpu=T / min(r["cpu_of_best_s"] for r in rows))
+    res = simulate(reduced, (0.0, T), theta_dot0=W)
+    assert res.stats["compiled"], res.stats
+    # one right-hand side alone, in the compiled loop: n steps cost 4 n + 1 of them
+    from crank_slider.dynamics import Forcing
+    from crank_slider.gas import WiebeDieselPressure
+
+    rk = rkm.ReducedKernel(reduced, Forcing(WiebeDieselPressure.for_engine(reduced.params),
+                                            reduced.params.crankcase_pressure, 0.0, True))
+    i = res.t.size // 2
+    yz = rk.to_reduced(np.concatenate([res.q[i], res.v[i], np.zeros(9)]))
+    n = 200
+    rhs_us, rhs_cpu_us = _best_us(lambda: rk.steps(0.0, n * reduced.reduced_step, n, yz), 1, 5)
+    rhs_us, rhs_cpu_us = rhs_us / (4 * n + 1), rhs_cpu_us / (4 * n + 1)
+    c0, w0 = time.process_time(), time.perf_counter()
+    py = simulate(reduced, (0.0, T / 8), theta_dot0=W, method=FixedStepRK4(reduced.reduced_step))
+    py_wall, py_cpu = time.perf_counter() - w0, time.process_time() - c0
+    out = {"reduced plant, compiled default": best, "rhs_us": rhs_us, "rhs_cpu_us": rhs_cpu_us,
+           "rhs_total_s_est": best["nfev"] * rhs_us * 1e-6, "samples": int(res.t.size),
+           "python_FixedStepRK4_eighth_cycle": {"wall_s": py_wall, "cpu_s": py_cpu,
+                                                "real_time_factor": T / 8 / py_wall,
+                                                "nfev": py.stats["nfev"]},
+           "compiled / python speed (wall)": (T / best["wall_best_s"]) / (T / 8 / py_wall),
+           "loadavg": list(os.getloadavg())}
+    log(f"reduced plant, compiled default: wall {best['wall_best_s']:.3f} s (cpu "
+        f"{best['cpu_of_best_s']:.3f} s), real-time factor {best['real_time_factor']:.3f} "
+        f"(cpu-based {best['real_time_factor_cpu']:.3f}); steps {best['steps_s']:.3f} s "
+        f"({best['nfev']} rhs, {rhs_us:.1f} us each alone, cpu {rhs_cpu_us:.1f}), signals "
+        f"{best['signals_s']:.3f} s ({res.t.size} samples), Python {best['python_s']:.3f} s; "
+        f"Python FixedStepRK4 real-time factor {T / 8 / py_wall:.4f} "
+        f"({out['compiled / python speed (wall)']:.0f} x slower); load {out['loadavg']}")
+    return out
+
+
 def main(repeats: int, skip_old: bool, log=print, anatomy_only: bool = False) -> dict:
     plant = CrankSlider(EngineParameters.default())
     reduced = CrankSlider(EngineParameters.default(), reduction="modal")
@@ -165,7 +246,13 @@ if __name__ == "__main__":
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--skip-old", action="store_true")
     ap.add_argument("--anatomy-only", action="store_true")
+    ap.add_argument("--reduced-only", action="store_true",
+                    help="only the reduced plant's compiled default (reduced_compiled)")
     ap.add_argument("--out", default=str(Path(__file__).with_name("realtime.json")))
     a = ap.parse_args()
-    res = main(a.repeats, a.skip_old, anatomy_only=a.anatomy_only)
+    if a.reduced_only:
+        res = {"machine": machine_info(), "T_s": T, "theta_dot0": W,
+               **reduced_compiled(a.repeats)}
+    else:
+        res = main(a.repeats, a.skip_old, anatomy_only=a.anatomy_only)
     Path(a.out).write_text(json.dumps(res, indent=1, default=str))
