@@ -144,3 +144,31 @@ def test_export_refuses_a_basis_without_unit_columns(plant):
     t[plant.i_piston, 0] = 0.5
     with pytest.raises(ValueError, match="is not a unit column"):
         tk.export_tree(plant, t)
+
+
+def test_python_fallback_gives_the_compiled_results(plant, monkeypatch):
+    # without numba the same functions run as Python: every kernel of the
+    # module replaced by its ``py_func`` (as the fallback decorator leaves
+    # them). Same floats in the same order, so equal to 1e-13 (fast-math
+    # contraction in the compiled code moves the last bits)
+    if not tk.numba_available():  # pragma: no cover - numba is a dependency
+        pytest.skip("numba not installed: the kernels are the Python functions already")
+    rng = np.random.default_rng(6)
+    tr = tk.export_tree(plant)
+    b = plant.basis
+    q0, v0 = _random_joint_state(plant, rng)
+    q, v = b.T @ (b.T_pinv @ q0), b.T @ (b.T_pinv @ v0)
+    tau = rng.normal(size=b.nr)
+    out = []
+    for compiled in (True, False):
+        w = tk.new_work(tr)
+        zdd, lam = np.zeros(b.nr), np.zeros(6)
+        if not compiled:
+            for name in dir(tk):
+                obj = getattr(tk, name)
+                if hasattr(obj, "py_func"):
+                    monkeypatch.setattr(tk, name, obj.py_func)
+        assert tk.dynamics_at(tr, w, np.zeros(plant.nv), q, v, tau, zdd, lam) == 0
+        out.append((zdd, lam, w.Mz.copy(), w.G.copy(), w.ang.copy()))
+    for a, c in zip(*out, strict=True):
+        assert _rel(a, c) < 1e-13
