@@ -404,13 +404,19 @@ def tree_pass(tr, q, v, w):
                     for b in range(3):
                         R[i, a, b] = R[par, a, 0] * pR[0, b] + R[par, a, 1] * pR[1, b] \
                             + R[par, a, 2] * pR[2, b]
-        # world axis u = R0 @ axis
-        u0 = R[i, 0, 0] * ax[0] + R[i, 0, 1] * ax[1] + R[i, 0, 2] * ax[2]
-        u1 = R[i, 1, 0] * ax[0] + R[i, 1, 1] * ax[1] + R[i, 1, 2] * ax[2]
-        u2 = R[i, 2, 0] * ax[0] + R[i, 2, 1] * ax[1] + R[i, 2, 2] * ax[2]
+        # world axis u = R0 @ axis (a signed column of R0 for an axis +-e_k)
+        ka = tr.ax_k[i]
+        if ka >= 0:
+            sg = tr.ax_sign[i]
+            u0 = sg * R[i, 0, ka]
+            u1 = sg * R[i, 1, ka]
+            u2 = sg * R[i, 2, ka]
+        else:
+            u0 = R[i, 0, 0] * ax[0] + R[i, 0, 1] * ax[1] + R[i, 0, 2] * ax[2]
+            u1 = R[i, 1, 0] * ax[0] + R[i, 1, 1] * ax[1] + R[i, 1, 2] * ax[2]
+            u2 = R[i, 2, 0] * ax[0] + R[i, 2, 1] * ax[1] + R[i, 2, 2] * ax[2]
         qi = q[i]
         if tr.kind[i] == 0:
-            ka = tr.ax_k[i]
             if ka >= 0:
                 # axis +-e_k: R0 @ Rot(e_k, +-q) mixes columns k1 = k+1 and k2 = k+2 (mod 3)
                 th = qi * tr.ax_sign[i]
@@ -497,7 +503,7 @@ def tree_pass(tr, q, v, w):
                 Jr[i, a, c2] += S[i, a] * tv
     for i in range(nj):
         if tr.massive[i]:
-            _world_inertia(tr, w, i)
+            _world_inertia(R, p, tr.com, tr.inertia, w.cw, w.Icw, i)
     # frames
     nf = tr.fr_joint.size
     for f in range(nf):
@@ -583,19 +589,19 @@ def _point_acc(V, A, j, x, pv):
 
 
 @_njit
-def _world_inertia(tr, w, i):
-    """w.cw[i], w.Icw[i]: body i's world centre of mass and R I_c R^T."""
-    R = w.R
-    lc = tr.com[i]
+def _world_inertia(R, p, com, inertia, cw, Icw, i):
+    """cw[i], Icw[i]: body i's world centre of mass and R I_c R^T (arrays, not the
+    tuples: numba passes those by value)."""
+    lc = com[i]
     for a in range(3):
-        w.cw[i, a] = w.p[i, a] + R[i, a, 0] * lc[0] + R[i, a, 1] * lc[1] + R[i, a, 2] * lc[2]
-    J = tr.inertia[i]
+        cw[i, a] = p[i, a] + R[i, a, 0] * lc[0] + R[i, a, 1] * lc[1] + R[i, a, 2] * lc[2]
+    J = inertia[i]
     for a in range(3):
         t0 = R[i, a, 0] * J[0, 0] + R[i, a, 1] * J[1, 0] + R[i, a, 2] * J[2, 0]
         t1 = R[i, a, 0] * J[0, 1] + R[i, a, 1] * J[1, 1] + R[i, a, 2] * J[2, 1]
         t2 = R[i, a, 0] * J[0, 2] + R[i, a, 1] * J[1, 2] + R[i, a, 2] * J[2, 2]
         for b in range(3):
-            w.Icw[i, a, b] = t0 * R[i, b, 0] + t1 * R[i, b, 1] + t2 * R[i, b, 2]
+            Icw[i, a, b] = t0 * R[i, b, 0] + t1 * R[i, b, 1] + t2 * R[i, b, 2]
 
 
 @_njit
