@@ -683,8 +683,10 @@ class CrankSlider:
         the loosest tried that meets it at both speeds. The closure residual
         (below 1e-9 m in the physics tests) then needs 1e-4 with 15-degree
         projections (:attr:`default_projection_deg`), the default. A reduced plant
-        (``reduction="modal"``) is not stiff: fixed-step RK4
-        (:class:`~crank_slider.integrators.FixedStepRK4`) at omega_max h = 2
+        (``reduction="modal"``) is not stiff: fixed-step RK4 compiled
+        (:class:`~crank_slider.integrators.CompiledRK4`: the steps and the output
+        signals in numba where the forcing compiles, else
+        :class:`~crank_slider.integrators.FixedStepRK4`, the same scheme) at omega_max h = 2
         (:attr:`reduced_step`, 30 us for the default engine; stability limit
         2.83), 5.6 k right-hand sides a 1432 rpm cycle; q1..q4 within 3.7e-4
         (1432 rpm) and 1.3e-4 (700 rpm) of their amplitude against DOP853 at
