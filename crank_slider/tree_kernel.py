@@ -382,53 +382,72 @@ def tree_pass(tr, q, v, w):
         w.v[k] = v[k]
     for i in range(nj):
         par = tr.parent[i]
-        pR = tr.pl_R[i]
-        pp = tr.pl_p[i]
-        ax = tr.axis[i]
-        # R0 = R_parent @ pl_R, o = p_parent + R_parent @ pl_p
+        # the parent's frame, velocity and bias acceleration as scalars (one read each)
         if par < 0:
-            for a in range(3):
-                for b in range(3):
-                    R[i, a, b] = pR[a, b]
-                p[i, a] = pp[a]
+            a00, a01, a02, a10, a11, a12, a20, a21, a22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, \
+                0.0, 1.0
+            ox, oy, oz = 0.0, 0.0, 0.0
+            vx, vy, vz, wx, wy, wz = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+            bx, by, bz, ex, ey, ez = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
         else:
-            for a in range(3):
-                p[i, a] = p[par, a] + R[par, a, 0] * pp[0] + R[par, a, 1] * pp[1] \
-                    + R[par, a, 2] * pp[2]
-            if tr.pl_eye[i]:
-                for a in range(3):
-                    for b in range(3):
-                        R[i, a, b] = R[par, a, b]
-            else:
-                for a in range(3):
-                    for b in range(3):
-                        R[i, a, b] = R[par, a, 0] * pR[0, b] + R[par, a, 1] * pR[1, b] \
-                            + R[par, a, 2] * pR[2, b]
+            a00, a01, a02 = R[par, 0, 0], R[par, 0, 1], R[par, 0, 2]
+            a10, a11, a12 = R[par, 1, 0], R[par, 1, 1], R[par, 1, 2]
+            a20, a21, a22 = R[par, 2, 0], R[par, 2, 1], R[par, 2, 2]
+            ox, oy, oz = p[par, 0], p[par, 1], p[par, 2]
+            vx, vy, vz, wx, wy, wz = V[par, 0], V[par, 1], V[par, 2], V[par, 3], V[par, 4], \
+                V[par, 5]
+            bx, by, bz, ex, ey, ez = A[par, 0], A[par, 1], A[par, 2], A[par, 3], A[par, 4], \
+                A[par, 5]
+        # placement: o += R_parent pl_p, R0 = R_parent pl_R
+        pp = tr.pl_p[i]
+        ox, oy, oz = (ox + a00 * pp[0] + a01 * pp[1] + a02 * pp[2],
+                      oy + a10 * pp[0] + a11 * pp[1] + a12 * pp[2],
+                      oz + a20 * pp[0] + a21 * pp[1] + a22 * pp[2])
+        if not tr.pl_eye[i]:
+            pR = tr.pl_R[i]
+            a00, a01, a02, a10, a11, a12, a20, a21, a22 = (
+                a00 * pR[0, 0] + a01 * pR[1, 0] + a02 * pR[2, 0],
+                a00 * pR[0, 1] + a01 * pR[1, 1] + a02 * pR[2, 1],
+                a00 * pR[0, 2] + a01 * pR[1, 2] + a02 * pR[2, 2],
+                a10 * pR[0, 0] + a11 * pR[1, 0] + a12 * pR[2, 0],
+                a10 * pR[0, 1] + a11 * pR[1, 1] + a12 * pR[2, 1],
+                a10 * pR[0, 2] + a11 * pR[1, 2] + a12 * pR[2, 2],
+                a20 * pR[0, 0] + a21 * pR[1, 0] + a22 * pR[2, 0],
+                a20 * pR[0, 1] + a21 * pR[1, 1] + a22 * pR[2, 1],
+                a20 * pR[0, 2] + a21 * pR[1, 2] + a22 * pR[2, 2])
         # world axis u = R0 @ axis (a signed column of R0 for an axis +-e_k)
         ka = tr.ax_k[i]
-        if ka >= 0:
-            sg = tr.ax_sign[i]
-            u0 = sg * R[i, 0, ka]
-            u1 = sg * R[i, 1, ka]
-            u2 = sg * R[i, 2, ka]
+        sg = tr.ax_sign[i]
+        if ka == 0:
+            u0, u1, u2 = sg * a00, sg * a10, sg * a20
+        elif ka == 1:
+            u0, u1, u2 = sg * a01, sg * a11, sg * a21
+        elif ka == 2:
+            u0, u1, u2 = sg * a02, sg * a12, sg * a22
         else:
-            u0 = R[i, 0, 0] * ax[0] + R[i, 0, 1] * ax[1] + R[i, 0, 2] * ax[2]
-            u1 = R[i, 1, 0] * ax[0] + R[i, 1, 1] * ax[1] + R[i, 1, 2] * ax[2]
-            u2 = R[i, 2, 0] * ax[0] + R[i, 2, 1] * ax[1] + R[i, 2, 2] * ax[2]
+            ax = tr.axis[i]
+            u0 = a00 * ax[0] + a01 * ax[1] + a02 * ax[2]
+            u1 = a10 * ax[0] + a11 * ax[1] + a12 * ax[2]
+            u2 = a20 * ax[0] + a21 * ax[1] + a22 * ax[2]
         qi = q[i]
         if tr.kind[i] == 0:
             if ka >= 0:
-                # axis +-e_k: R0 @ Rot(e_k, +-q) mixes columns k1 = k+1 and k2 = k+2 (mod 3)
-                th = qi * tr.ax_sign[i]
+                # axis +-e_k: R0 @ Rot(e_k, +-q) mixes columns k+1 and k+2 (mod 3)
+                th = qi * sg
                 c = math.cos(th)
                 s = math.sin(th)
-                k1 = (ka + 1) % 3
-                k2 = (ka + 2) % 3
-                for a in range(3):
-                    r1 = R[i, a, k1]
-                    r2 = R[i, a, k2]
-                    R[i, a, k1] = c * r1 + s * r2
-                    R[i, a, k2] = c * r2 - s * r1
+                if ka == 0:
+                    a01, a02 = c * a01 + s * a02, c * a02 - s * a01
+                    a11, a12 = c * a11 + s * a12, c * a12 - s * a11
+                    a21, a22 = c * a21 + s * a22, c * a22 - s * a21
+                elif ka == 1:
+                    a02, a00 = c * a02 + s * a00, c * a00 - s * a02
+                    a12, a10 = c * a12 + s * a10, c * a10 - s * a12
+                    a22, a20 = c * a22 + s * a20, c * a20 - s * a22
+                else:
+                    a00, a01 = c * a00 + s * a01, c * a01 - s * a00
+                    a10, a11 = c * a10 + s * a11, c * a11 - s * a10
+                    a20, a21 = c * a20 + s * a21, c * a21 - s * a20
             else:
                 # R_i = R0 @ Rot(axis, q) = Rot_world(u, q) @ R0 (Rodrigues in world axes)
                 c = math.cos(qi)
@@ -443,41 +462,46 @@ def tree_pass(tr, q, v, w):
                 m20 = cc * u2 * u0 - s * u1
                 m21 = cc * u2 * u1 + s * u0
                 m22 = c + cc * u2 * u2
-                for b in range(3):
-                    r0 = R[i, 0, b]
-                    r1 = R[i, 1, b]
-                    r2 = R[i, 2, b]
-                    R[i, 0, b] = m00 * r0 + m01 * r1 + m02 * r2
-                    R[i, 1, b] = m10 * r0 + m11 * r1 + m12 * r2
-                    R[i, 2, b] = m20 * r0 + m21 * r1 + m22 * r2
-            px = p[i, 0]
-            py = p[i, 1]
-            pz = p[i, 2]
-            S[i, 0] = py * u2 - pz * u1
-            S[i, 1] = pz * u0 - px * u2
-            S[i, 2] = px * u1 - py * u0
-            S[i, 3] = u0
-            S[i, 4] = u1
-            S[i, 5] = u2
+                a00, a10, a20 = (m00 * a00 + m01 * a10 + m02 * a20,
+                                 m10 * a00 + m11 * a10 + m12 * a20,
+                                 m20 * a00 + m21 * a10 + m22 * a20)
+                a01, a11, a21 = (m00 * a01 + m01 * a11 + m02 * a21,
+                                 m10 * a01 + m11 * a11 + m12 * a21,
+                                 m20 * a01 + m21 * a11 + m22 * a21)
+                a02, a12, a22 = (m00 * a02 + m01 * a12 + m02 * a22,
+                                 m10 * a02 + m11 * a12 + m12 * a22,
+                                 m20 * a02 + m21 * a12 + m22 * a22)
+            sx = oy * u2 - oz * u1
+            sy = oz * u0 - ox * u2
+            sz = ox * u1 - oy * u0
+            tx, ty, tz = u0, u1, u2
         else:
-            p[i, 0] += u0 * qi
-            p[i, 1] += u1 * qi
-            p[i, 2] += u2 * qi
-            S[i, 0] = u0
-            S[i, 1] = u1
-            S[i, 2] = u2
-            S[i, 3] = 0.0
-            S[i, 4] = 0.0
-            S[i, 5] = 0.0
+            ox += u0 * qi
+            oy += u1 * qi
+            oz += u2 * qi
+            sx, sy, sz = u0, u1, u2
+            tx, ty, tz = 0.0, 0.0, 0.0
         vi = v[i]
-        if par < 0:
-            for a in range(6):
-                V[i, a] = S[i, a] * vi
-                A[i, a] = 0.0
-        else:
-            for a in range(6):
-                V[i, a] = V[par, a] + S[i, a] * vi
-                A[i, a] = A[par, a]
+        vx += sx * vi
+        vy += sy * vi
+        vz += sz * vi
+        wx += tx * vi
+        wy += ty * vi
+        wz += tz * vi
+        # bias: (V_i x S_i) v_i, motion cross (v, w) x (sv, sw) = (w x sv + v x sw, w x sw)
+        bx += (wy * sz - wz * sy + vy * tz - vz * ty) * vi
+        by += (wz * sx - wx * sz + vz * tx - vx * tz) * vi
+        bz += (wx * sy - wy * sx + vx * ty - vy * tx) * vi
+        ex += (wy * tz - wz * ty) * vi
+        ey += (wz * tx - wx * tz) * vi
+        ez += (wx * ty - wy * tx) * vi
+        R[i, 0, 0], R[i, 0, 1], R[i, 0, 2] = a00, a01, a02
+        R[i, 1, 0], R[i, 1, 1], R[i, 1, 2] = a10, a11, a12
+        R[i, 2, 0], R[i, 2, 1], R[i, 2, 2] = a20, a21, a22
+        p[i, 0], p[i, 1], p[i, 2] = ox, oy, oz
+        S[i, 0], S[i, 1], S[i, 2], S[i, 3], S[i, 4], S[i, 5] = sx, sy, sz, tx, ty, tz
+        V[i, 0], V[i, 1], V[i, 2], V[i, 3], V[i, 4], V[i, 5] = vx, vy, vz, wx, wy, wz
+        A[i, 0], A[i, 1], A[i, 2], A[i, 3], A[i, 4], A[i, 5] = bx, by, bz, ex, ey, ez
         # J T on the active columns: the parent's, or zero where the column starts here
         for kk in range(tr.act_n[i]):
             c2 = tr.act[i, kk]
@@ -487,15 +511,6 @@ def tree_pass(tr, q, v, w):
             else:
                 for a in range(6):
                     Jr[i, a, c2] = 0.0
-        # bias: (V_i x S_i) v_i, motion cross (v, w) x (sv, sw) = (w x sv + v x sw, w x sw)
-        vx, vy, vz, wx, wy, wz = V[i, 0], V[i, 1], V[i, 2], V[i, 3], V[i, 4], V[i, 5]
-        sx, sy, sz, tx, ty, tz = S[i, 0], S[i, 1], S[i, 2], S[i, 3], S[i, 4], S[i, 5]
-        A[i, 0] += (wy * sz - wz * sy + vy * tz - vz * ty) * vi
-        A[i, 1] += (wz * sx - wx * sz + vz * tx - vx * tz) * vi
-        A[i, 2] += (wx * sy - wy * sx + vx * ty - vy * tx) * vi
-        A[i, 3] += (wy * tz - wz * ty) * vi
-        A[i, 4] += (wz * tx - wx * tz) * vi
-        A[i, 5] += (wx * ty - wy * tx) * vi
         for kk in range(tr.tnz_n[i]):
             c2 = tr.tnz[i, kk]
             tv = tr.T[i, c2]
