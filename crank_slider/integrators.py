@@ -318,20 +318,23 @@ class CompiledRK4:
         if ode.max_nfev is not None and ode.nfev > ode.max_nfev:
             raise BudgetExceeded(f"{ode.nfev} right-hand sides (budget max_nfev = "
                                  f"{ode.max_nfev}) at t = {t_a:.6g} s")
-        status, k, ys, fs = rk.steps(t_a, t_b, n, yz0)
+        status, k, _, _, yf, ff = rk.steps(t_a, t_b, n, yz0)
         if ode._deadline is not None and time.perf_counter() > ode._deadline:
             raise BudgetExceeded(f"wall time above the budget max_wall_time = "
                                  f"{ode.max_wall_time:.3g} s at t = {t_b:.6g} s")
         ts = t_a + h * np.arange(k + 1, dtype=float)
         if k == n:
             ts[-1] = t_b
-        yf = rk.to_full(ys[:k + 1])
-        ff = rk.to_full(fs[:k + 1])
+        yf, ff = yf[:k + 1], ff[:k + 1]
         events = list(events)
-        gs = [_event_values(ev, ts, yf) for ev in events]
+        gs = [_event_values(ev, ts, yf, rk) for ev in events]
         t_ev: list[list[float]] = [[] for _ in events]
         y_ev: list[list[np.ndarray]] = [[] for _ in events]
-        for j in range(1, k + 1):
+        # the steps where some event changes sign (the test below decides), in order
+        cand = np.zeros(k + 1, dtype=bool)
+        for g in gs:
+            cand[1:] |= ((g[:-1] < 0) & (g[1:] >= 0)) | ((g[:-1] > 0) & (g[1:] <= 0))
+        for j in np.flatnonzero(cand):
             stop_at = None
             for i, ev in enumerate(events):
                 g_old, g_new = gs[i][j - 1], gs[i][j]
@@ -339,7 +342,7 @@ class CompiledRK4:
                 crossed = (g_old < 0 <= g_new and d >= 0) or (g_old > 0 >= g_new and d <= 0)
                 if not crossed or g_old == 0:
                     continue
-                dense = _Hermite(ts[j - 1:j + 1], yf[j - 1:j + 1], ff[j - 1:j + 1])
+                dense = rk.dense(ts[j - 1:j + 1], yf[j - 1:j + 1], ff[j - 1:j + 1])
                 te = brentq(lambda tt, ev=ev, dense=dense: float(ev(tt, dense(tt)[:, 0])),
                             ts[j - 1], ts[j], xtol=1e-14 * max(1.0, abs(ts[j])))
                 ye = dense(te)[:, 0]
@@ -351,19 +354,19 @@ class CompiledRK4:
                     stop_at = (te, ye)
             if stop_at is not None:
                 te, ye = stop_at
-                return Segment(te, ye, _Hermite(ts[:j + 1], yf[:j + 1], ff[:j + 1]), 1,
+                return Segment(te, ye, rk.dense(ts[:j + 1], yf[:j + 1], ff[:j + 1]), 1,
                                "a termination event occurred", [np.array(x) for x in t_ev],
                                [np.array(x).reshape(-1, yf.shape[1]) for x in y_ev])
         t_evs = [np.array(x) for x in t_ev]
         y_evs = [np.array(x).reshape(-1, yf.shape[1]) for x in y_ev]
         if status == -1:
-            return Segment(ts[-1], yf[-1], _Hermite(ts, yf, ff), -1,
+            return Segment(ts[-1], yf[-1], rk.dense(ts, yf, ff), -1,
                            f"non-finite state at t = {ts[-1] + h:.6g} s (step {h:.3g} s "
                            "beyond the stability limit?)", t_evs, y_evs)
         if status == -2:
-            return Segment(ts[-1], yf[-1], _Hermite(ts, yf, ff), -1,
+            return Segment(ts[-1], yf[-1], rk.dense(ts, yf, ff), -1,
                            f"singular reduced KKT matrix near t = {ts[-1]:.6g} s", t_evs, y_evs)
-        return Segment(t_b, yf[-1].copy(), _Hermite(ts, yf, ff), 0,
+        return Segment(t_b, yf[-1].copy(), rk.dense(ts, yf, ff), 0,
                        "reached the end of the chunk", t_evs, y_evs)
 
 
@@ -372,14 +375,22 @@ def _chunk_counts(ode) -> list[int]:
     return ode.__dict__.setdefault("_compiled_rk4_chunks", [0, 0])
 
 
-def _event_values(ev, ts: np.ndarray, ys: np.ndarray) -> np.ndarray:
+def _event_values(ev, ts: np.ndarray, ys: np.ndarray, holder=None) -> np.ndarray:
     """g at the step ends (m,): vectorised for an event with ``linear = (indices, weights,
-    const)``, else one call per step end."""
+    const)`` (its dense coefficients remembered on ``holder``), else one call per
+    step end."""
     lin = getattr(ev, "linear", None)
-    if lin is not None:
+    if lin is None:
+        return np.array([float(ev(t, y)) for t, y in zip(ts, ys, strict=True)])
+    cache = holder.__dict__.setdefault("_event_rows", {}) if holder is not None else {}
+    hit = cache.get(id(lin))
+    if hit is None or hit[0] is not lin or hit[1].size != ys.shape[1]:
         idx, w, c = lin
-        return ys[:, idx] @ np.asarray(w, dtype=float) + float(c)
-    return np.array([float(ev(t, y)) for t, y in zip(ts, ys, strict=True)])
+        row = np.zeros(ys.shape[1])
+        np.add.at(row, np.asarray(idx), np.asarray(w, dtype=float))
+        hit = (lin, row, float(c))
+        cache[id(lin)] = hit
+    return ys @ hit[1] + hit[2]
 
 
 class _Hermite:

@@ -127,20 +127,41 @@ def reduced_rhs(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v, t, y, dy)
     return info
 
 
+def _full_row(tr, q, v, zdd, y, dy, yf, ff):
+    """The full state (q, v, works) and its derivative (v, T zdd, powers) of the last
+    :func:`reduced_rhs` into yf, ff (nj + nj + 9,)."""
+    nj = tr.ints[0]
+    nr = tr.ints[1]
+    for i in range(nj):
+        yf[i] = q[i]
+        yf[nj + i] = v[i]
+        ff[i] = v[i]
+        s = 0.0
+        for kk in range(tr.tnz_n[i]):
+            c = tr.tnz[i, kk]
+            s += tr.T[i, c] * zdd[c]
+        ff[nj + i] = s
+    for k in range(y.size - 2 * nr):
+        yf[2 * nj + k] = y[2 * nr + k]
+        ff[2 * nj + k] = dy[2 * nr + k]
+
+
 def rk4_steps(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v, yt, k2, k3, k4,
-              t_a, t_b, n, Ys, Fs):
+              t_a, t_b, n, Ys, Fs, Yf, Ff):
     """n classical RK4 steps of :func:`reduced_rhs` from (t_a, Ys[0]) to t_b.
 
     Writes the step ends' states Ys[1:n+1] and derivatives Fs[0:n+1] (the last
-    step ends at t_b exactly, as FixedStepRK4). Returns (status, steps done):
-    status 0, -1 a non-finite state after step k (Ys[k+1] not valid), -2 a
-    singular KKT matrix.
+    step ends at t_b exactly, as FixedStepRK4), and the same as full states
+    (q, v, works) and their derivatives in Yf, Ff (n+1, 2 nj + 9). Returns
+    (status, steps done): status 0, -1 a non-finite state after step k
+    (Ys[k+1] not valid), -2 a singular KKT matrix.
     """
     ny = Ys.shape[1]
     h = (t_b - t_a) / n
     if reduced_rhs(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v, t_a, Ys[0],
                    Fs[0]) != 0:
         return -2, 0
+    _full_row(tr, q, v, zdd, Ys[0], Fs[0], Yf[0], Ff[0])
     for k in range(n):
         t = t_a + k * h
         y = Ys[k]
@@ -171,8 +192,48 @@ def rk4_steps(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v, yt, k2, k3,
         t_new = t_b if k == n - 1 else t_a + (k + 1) * h
         if reduced_rhs(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v, t_new, yn,
                        Fs[k + 1]) != 0:
-            return -2, k + 1
+            return -2, k
+        _full_row(tr, q, v, zdd, yn, Fs[k + 1], Yf[k + 1], Ff[k + 1])
     return 0, n
+
+
+def hermite_eval(ts, Y, F, tt, out):
+    """out[:, j] = the cubic Hermite interpolant through (ts[k], Y[k], F[k]) at tt[j]
+    (the formula of integrators._Hermite): out (n, m)."""
+    nk = ts.size
+    n = Y.shape[1]
+    for j in range(tt.size):
+        t = tt[j]
+        if nk == 1:
+            for i in range(n):
+                out[i, j] = Y[0, i]
+            continue
+        # k: the last knot <= t, within [0, nk - 2] (searchsorted right, clipped)
+        lo = 0
+        hi = nk
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if ts[mid] <= t:
+                lo = mid + 1
+            else:
+                hi = mid
+        k = lo - 1
+        if k < 0:
+            k = 0
+        if k > nk - 2:
+            k = nk - 2
+        h = ts[k + 1] - ts[k]
+        s = (t - ts[k]) / h
+        s2 = s * s
+        s3 = s2 * s
+        h00 = 2 * s3 - 3 * s2 + 1
+        h10 = s3 - 2 * s2 + s
+        h01 = -2 * s3 + 3 * s2
+        h11 = s3 - s2
+        for i in range(n):
+            out[i, j] = (h00 * Y[k, i] + h10 * h * F[k, i] + h01 * Y[k + 1, i]
+                         + h11 * h * F[k + 1, i])
+    return out
 
 
 def signals_at(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, ts, Q, V, out):
@@ -306,7 +367,7 @@ def kernels() -> dict | None:
         if fks is None:
             return None
         _COMPILED = _jit.compile_functions(
-            [reduced_rhs, rk4_steps, signals_at],
+            [reduced_rhs, rk4_steps, signals_at, _full_row, hermite_eval],
             overrides={"applied_scalars": fks["applied_scalars"]})
     return _COMPILED
 
@@ -403,7 +464,7 @@ class ReducedKernel:
         self.compiled = k is not None
         g = globals()
         self._k = k if k is not None else {n: g[n] for n in ("reduced_rhs", "rk4_steps",
-                                                             "signals_at")}
+                                                             "signals_at", "hermite_eval")}
         tr = self.tr
         self.nr = int(tr.ints[1])
         nj, nc3 = int(tr.ints[0]), 3 * int(tr.ints[2])
@@ -457,16 +518,24 @@ class ReducedKernel:
         return dy
 
     def steps(self, t_a: float, t_b: float, n: int, yz0: np.ndarray
-              ) -> tuple[int, int, np.ndarray, np.ndarray]:
+              ) -> tuple[int, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """n RK4 steps from (t_a, yz0) to t_b: (status, steps done, states (n+1, ny),
-        derivatives (n+1, ny)); status as :func:`rk4_steps`."""
+        derivatives (n+1, ny), and both as full states (n+1, nq + nv + 9)); status as
+        :func:`rk4_steps`."""
         ys = np.empty((n + 1, self.ny))
         fs = np.empty((n + 1, self.ny))
+        nf = 2 * self.T.shape[0] + N_WORKS
+        yf = np.empty((n + 1, nf))
+        ff = np.empty((n + 1, nf))
         ys[0] = yz0
         status, k = self._k["rk4_steps"](*self._common(), self._q, self._v, self._yt,
                                          self._k2, self._k3, self._k4, float(t_a), float(t_b),
-                                         int(n), ys, fs)
-        return int(status), int(k), ys, fs
+                                         int(n), ys, fs, yf, ff)
+        return int(status), int(k), ys, fs, yf, ff
+
+    def dense(self, ts: np.ndarray, ys: np.ndarray, fs: np.ndarray) -> CompiledHermite:
+        """The dense output through full step-end states and derivatives."""
+        return CompiledHermite(ts, ys, fs, self._k["hermite_eval"])
 
     def signals(self, t: np.ndarray, q: np.ndarray, v: np.ndarray) -> dict[str, np.ndarray]:
         """Every signal of SIGNAL_NAMES at the states (q[i], v[i]) and times t[i]."""
@@ -478,3 +547,18 @@ class ReducedKernel:
         if bad != 0:
             raise np.linalg.LinAlgError(f"singular reduced KKT matrix at sample {bad - 1}")
         return {k: out[:, j].copy() for j, k in enumerate(SIGNAL_NAMES)}
+
+
+class CompiledHermite:
+    """integrators._Hermite evaluated by the compiled :func:`hermite_eval`: call with
+    times (m,) or a scalar to get states (n, m)."""
+
+    def __init__(self, ts, ys, fs, kernel) -> None:
+        self.t = np.ascontiguousarray(ts, dtype=float)
+        self.y = np.ascontiguousarray(ys, dtype=float)
+        self.f = np.ascontiguousarray(fs, dtype=float)
+        self._kernel = kernel
+
+    def __call__(self, t) -> np.ndarray:
+        tt = np.ascontiguousarray(np.atleast_1d(np.asarray(t, dtype=float)))
+        return self._kernel(self.t, self.y, self.f, tt, np.empty((self.y.shape[1], tt.size)))
