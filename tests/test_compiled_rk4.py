@@ -137,3 +137,17 @@ def test_stall_nonfinite_and_budget_are_failures(reduced):
     assert np.all(np.isfinite(seg.y_end))
     r = simulate(reduced, (0.0, t_end), theta_dot0=W, max_nfev=50)
     assert r.status == -3
+
+
+def test_state_outside_the_basis_runs_on_the_python_scheme(reduced):
+    # a state0 with a compliant-joint deflection the basis cannot represent:
+    # the compiled loop (which integrates z with q = T z) refuses it and the
+    # chunk runs on FixedStepRK4, said in the stats; the state is kept
+    q, v = reduced.assemble(0.3, W)
+    k = int(reduced.elastic_joint_indices[3])
+    q[k] += 1e-5
+    r = simulate(reduced, (0.0, math.radians(5) / W), theta_dot0=W, state0=(q, v))
+    assert r.success, r.message
+    assert r.stats["compiled"] is False and r.stats["compiled_chunks"] == 0
+    assert r.stats["compiled_fallback"] == "state outside the basis"
+    assert r.q[0, k] == pytest.approx(q[k], abs=1e-12)
