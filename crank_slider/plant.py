@@ -441,6 +441,10 @@ class CrankSlider:
     def project_position(self, q: np.ndarray, *, tol: float = 1e-14,
                          max_iter: int = 50) -> np.ndarray:
         """Move the dependent joints of ``q`` onto the closures (Newton)."""
+        if self.basis is not None:  # the same steps, compiled (crank_slider.tree_kernel)
+            from .reduced_kernel import project
+
+            return project(self, q, None, tol=tol, max_iter=max_iter)[0]
         q = np.array(q, dtype=float)
         for _ in range(max_iter):
             res = self.closure_residual(q)
@@ -456,6 +460,10 @@ class CrankSlider:
 
     def project_velocity(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Dependent joint velocities of ``v`` made consistent with the closures."""
+        if self.basis is not None:  # v[dep] -= G_dep^-1 G v: the same, compiled
+            from .reduced_kernel import project
+
+            return project(self, q, v, tol=np.inf, max_iter=0)[1]
         s = self.null_space(q)
         return s @ np.asarray(v, dtype=float)[self.independent]
 
@@ -716,8 +724,10 @@ class CrankSlider:
         directly, carries its step across chunks and projects after steps
         that drift (``SolveIvp``, :attr:`default_projection_deg`,
         :attr:`default_step_projection_tol`). A reduced plant
-        (``reduction="modal"``) is not stiff: fixed-step RK4
-        (:class:`~crank_slider.integrators.FixedStepRK4`) at omega_max h = 2
+        (``reduction="modal"``) is not stiff: fixed-step RK4 compiled
+        (:class:`~crank_slider.integrators.CompiledRK4`: the steps and the output
+        signals in numba where the forcing compiles, else
+        :class:`~crank_slider.integrators.FixedStepRK4`, the same scheme) at omega_max h = 2
         (:attr:`reduced_step`, 30 us for the default engine; stability limit
         2.83), 5.6 k right-hand sides a 1432 rpm cycle; q1..q4 within 3.7e-4
         (1432 rpm) and 1.3e-4 (700 rpm) of their amplitude against DOP853 at
@@ -728,9 +738,11 @@ class CrankSlider:
         results.
         """
         if self.basis is not None:
-            from .integrators import FixedStepRK4
+            from .integrators import CompiledRK4
 
-            return FixedStepRK4(self.reduced_step), 1e-4
+            # the same RK4 with its steps and signals compiled where the forcing
+            # compiles (FixedStepRK4 chunk by chunk otherwise; stats["compiled"])
+            return CompiledRK4(self.reduced_step), 1e-4
         return ("Radau", 1e-4) if self.elastic else ("DOP853", 1e-10)
 
     #: omega_max * step of the reduced plant's default RK4 (stability limit 2.83)
