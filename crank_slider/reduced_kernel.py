@@ -67,7 +67,8 @@ SIGNAL_NAMES = (("theta", "theta_dot", "theta_ddot", "piston_position", "piston_
                    "y3_ddot"))
 _N_SIG = len(SIGNAL_NAMES)
 _GEAR, _J1, _J2, _FLY, _PIN = range(5)
-applied_scalars = fk.applied_scalars  # the compiled version replaces it in kernels()
+applied_scalars = fk.applied_scalars  # the compiled versions replace these two in kernels()
+force_powers = fk.force_powers
 
 
 def reduced_rhs(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v, t, y, dy):
@@ -112,18 +113,8 @@ def reduced_rhs(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v, t, y, dy)
     for c in range(nr):
         dy[c] = y[nr + c]
         dy[nr + c] = zdd[c]
-    o = 2 * nr
-    w_half = 0.5 * (w.w_st[_J1] + w.w_st[_J2])
-    p_gas = fo[OUT_P_GAS]
-    dy[o] = -p_gas * tr.floats[2] * v_p
-    dy[o + 1] = -fo[OUT_T_LOAD] * w.w_st[_FLY]
-    dy[o + 2] = fo[OUT_FRICTION] * v_p
-    dy[o + 3] = fo[OUT_FRICTION + 1] * v_p
-    dy[o + 4] = fo[OUT_FRICTION + 2] * v_p
-    dy[o + 5] = fo[OUT_FRICTION + 3] * w.w_st[_GEAR]
-    dy[o + 6] = fo[OUT_FRICTION + 4] * w_half
-    dy[o + 7] = fo[OUT_FRICTION + 5] * w_half
-    dy[o + 8] = p_damp
+    # the nine powers (WORK_NAMES order) as the full plant writes them
+    force_powers(consts, fo, v_p, w.w_st, p_damp, dy[2 * nr:2 * nr + N_WORKS])
     return info
 
 
@@ -170,17 +161,17 @@ def rk4_steps(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v, yt, k2, k3,
             yt[i] = y[i] + 0.5 * h * k1[i]
         if reduced_rhs(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v, t + 0.5 * h,
                        yt, k2) != 0:
-            return -2, k
+            return _stage_failure(yt), k
         for i in range(ny):
             yt[i] = y[i] + 0.5 * h * k2[i]
         if reduced_rhs(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v, t + 0.5 * h,
                        yt, k3) != 0:
-            return -2, k
+            return _stage_failure(yt), k
         for i in range(ny):
             yt[i] = y[i] + h * k3[i]
         if reduced_rhs(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v, t + h, yt,
                        k4) != 0:
-            return -2, k
+            return _stage_failure(yt), k
         yn = Ys[k + 1]
         finite = True
         for i in range(ny):
@@ -195,6 +186,15 @@ def rk4_steps(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v, yt, k2, k3,
             return -2, k
         _full_row(tr, q, v, zdd, yn, Fs[k + 1], Yf[k + 1], Ff[k + 1])
     return 0, n
+
+
+def _stage_failure(yt):
+    """-1 if an RK4 stage state is non-finite (an overflowing run: the KKT matrix of
+    a non-finite state fails first), else -2 (a singular KKT matrix)."""
+    for i in range(yt.size):
+        if not math.isfinite(yt[i]):
+            return -1
+    return -2
 
 
 def hermite_eval(ts, Y, F, tt, out):
@@ -367,8 +367,9 @@ def kernels() -> dict | None:
         if fks is None:
             return None
         _COMPILED = _jit.compile_functions(
-            [reduced_rhs, rk4_steps, signals_at, _full_row, hermite_eval],
-            overrides={"applied_scalars": fks["applied_scalars"]})
+            [reduced_rhs, rk4_steps, signals_at, _full_row, hermite_eval, _stage_failure],
+            overrides={"applied_scalars": fks["applied_scalars"],
+                       "force_powers": fks["force_powers"]})
     return _COMPILED
 
 
