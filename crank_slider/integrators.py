@@ -249,6 +249,29 @@ class SolveIvp:
                        t_ev, y_ev, int(sol.njev), int(sol.nlu), nproj[0])
 
 
+def _event_hit(ev, g_old: float, g_new: float, dense, t_lo: float, t_hi: float, found: list,
+               ys_found: list, stop_at):
+    """Record ``ev``'s zero in [t_lo, t_hi] if its values g_old -> g_new cross in its
+    ``direction`` (located by Brent's method on ``dense``, the step's dense output);
+    return the earliest terminal stop (t, y) so far (``stop_at`` or this zero)."""
+    d = getattr(ev, "direction", 0)
+    crossed = (g_old < 0 <= g_new and d >= 0) or (g_old > 0 >= g_new and d <= 0)
+    if not crossed or g_old == 0:
+        return stop_at
+    from scipy.optimize import brentq
+
+    te = brentq(lambda tt: float(ev(tt, dense(tt)[:, 0])), t_lo, t_hi,
+                xtol=1e-14 * max(1.0, abs(t_hi)))
+    ye = dense(te)[:, 0]
+    found.append(te)
+    ys_found.append(ye)
+    term = getattr(ev, "terminal", False)
+    count = (1 if term else 0) if isinstance(term, (bool, np.bool_)) else int(term)
+    if count and len(found) >= count and (stop_at is None or te < stop_at[0]):
+        return (te, ye)
+    return stop_at
+
+
 class FixedStepRK4:
     """Classical 4th-order Runge-Kutta at a fixed step: the explicit scheme of the reduced plant.
 
@@ -280,8 +303,6 @@ class FixedStepRK4:
         return f"FixedStepRK4(step={self.step:.4g})"
 
     def integrate(self, ode, t_span, y0, *, rtol=None, atol=None, events=()) -> Segment:
-        from scipy.optimize import brentq
-
         t_a, t_b = float(t_span[0]), float(t_span[1])
         n = max(1, int(np.ceil((t_b - t_a) / self.step - 1e-9)))
         h = (t_b - t_a) / n
@@ -316,20 +337,8 @@ class FixedStepRK4:
                 g_new = float(ev(t_new, y))
                 g_old = g_prev[i]
                 g_prev[i] = g_new
-                d = getattr(ev, "direction", 0)
-                crossed = (g_old < 0 <= g_new and d >= 0) or (g_old > 0 >= g_new and d <= 0)
-                if not crossed or g_old == 0:
-                    continue
-                dense = _Hermite(ts[-2:], ys[-2:], fs[-2:])
-                te = brentq(lambda tt, ev=ev, dense=dense: float(ev(tt, dense(tt)[:, 0])),
-                            ts[-2], t_new, xtol=1e-14 * max(1.0, abs(t_new)))
-                ye = dense(te)[:, 0]
-                t_ev[i].append(te)
-                y_ev[i].append(ye)
-                term = getattr(ev, "terminal", False)
-                count = (1 if term else 0) if isinstance(term, (bool, np.bool_)) else int(term)
-                if count and len(t_ev[i]) >= count and (stop_at is None or te < stop_at[0]):
-                    stop_at = (te, ye)
+                stop_at = _event_hit(ev, g_old, g_new, _Hermite(ts[-2:], ys[-2:], fs[-2:]),
+                                     ts[-2], t_new, t_ev[i], y_ev[i], stop_at)
             if stop_at is not None:
                 te, ye = stop_at
                 sol = _Hermite(ts, ys, fs)
@@ -422,8 +431,6 @@ class CompiledRK4:
     def integrate(self, ode, t_span, y0, *, rtol=None, atol=None, events=()) -> Segment:
         import time
 
-        from scipy.optimize import brentq
-
         from .dynamics import BudgetExceeded
 
         rk = self.kernel(ode)
@@ -459,21 +466,9 @@ class CompiledRK4:
         for j in np.flatnonzero(cand):
             stop_at = None
             for i, ev in enumerate(events):
-                g_old, g_new = gs[i][j - 1], gs[i][j]
-                d = getattr(ev, "direction", 0)
-                crossed = (g_old < 0 <= g_new and d >= 0) or (g_old > 0 >= g_new and d <= 0)
-                if not crossed or g_old == 0:
-                    continue
-                dense = rk.dense(ts[j - 1:j + 1], yf[j - 1:j + 1], ff[j - 1:j + 1])
-                te = brentq(lambda tt, ev=ev, dense=dense: float(ev(tt, dense(tt)[:, 0])),
-                            ts[j - 1], ts[j], xtol=1e-14 * max(1.0, abs(ts[j])))
-                ye = dense(te)[:, 0]
-                t_ev[i].append(te)
-                y_ev[i].append(ye)
-                term = getattr(ev, "terminal", False)
-                count = (1 if term else 0) if isinstance(term, (bool, np.bool_)) else int(term)
-                if count and len(t_ev[i]) >= count and (stop_at is None or te < stop_at[0]):
-                    stop_at = (te, ye)
+                stop_at = _event_hit(ev, gs[i][j - 1], gs[i][j],
+                                     rk.dense(ts[j - 1:j + 1], yf[j - 1:j + 1], ff[j - 1:j + 1]),
+                                     ts[j - 1], ts[j], t_ev[i], y_ev[i], stop_at)
             if stop_at is not None:
                 te, ye = stop_at
                 return Segment(te, ye, rk.dense(ts[:j + 1], yf[:j + 1], ff[:j + 1]), 1,
