@@ -239,6 +239,8 @@ def test_lowpass_on_the_flywheel_encoder_needs_it(rigid_run):
         estimate(one, P0, method="taraza")
 
 
+# slow set (CI runs it): 30-70 s of the default run's budget on 2 cores
+@pytest.mark.slow
 def test_a_wrong_engine_description_reaches_every_method(rigid_run):
     # A study hands every method a wrong engine by passing params.scaled(f).
     # P-omega's equation is affine in the mass scale at a fixed motion

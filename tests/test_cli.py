@@ -156,6 +156,8 @@ def test_view_writes_static_page(tmp_path):
     assert (out / "settings.toml").is_file()
 
 
+# slow set (CI runs it): 30-70 s of the default run's budget on 2 cores
+@pytest.mark.slow
 def test_observe_one_cycle(tmp_path):
     out = tmp_path / "obs"
     r = run("observe", "--case", "2", "--cycles", "1", "--quiet", "--out", str(out))

@@ -146,6 +146,8 @@ def test_noise_estimate_recovers_white_noise_on_a_straight_line():
     assert np.allclose(got, sigma, rtol=0.2)
 
 
+# slow set (CI runs it): 30-70 s of the default run's budget on 2 cores
+@pytest.mark.slow
 def test_step_and_run_agree(run2):
     # the on-line step() and the record-wide run() are the same computation,
     # to the bit

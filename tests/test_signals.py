@@ -191,6 +191,8 @@ def test_reproduce_signals(tmp_path):
                  (signal.SIGINT, signal.SIGTERM, signal.SIGKILL), 1, total=90 / 1.1)
 
 
+# slow set (CI runs it): 30-70 s of the default run's budget on 2 cores
+@pytest.mark.slow
 @pytest.mark.parametrize("force", [False, True])
 def test_two_runs_into_one_folder(tmp_path, force):
     out = tmp_path / "out"

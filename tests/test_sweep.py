@@ -117,6 +117,8 @@ def _wait_for(pred, timeout):
     return False
 
 
+# slow set (CI runs it): 30-70 s of the default run's budget on 2 cores
+@pytest.mark.slow
 def test_interrupted_sweep_resumes_without_recomputing(tmp_path):
     """Three rigid-plant tasks on two workers; SIGINT after the first is stored; resume.
 
