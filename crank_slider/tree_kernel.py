@@ -893,6 +893,23 @@ def dynamics_at(tr, w, hj, q, v, tau_z, zdd, lam):
 
 
 @_njit
+def _dependent_step(tr, w, K, rhs, x):
+    """x[dependent joints] -= G_dep^-1 rhs (G the last pass's closure Jacobian, rhs the
+    closure residual for a Newton step on positions or G v for velocities), in place;
+    K (nc3, nc3 + 1) scratch. Returns 0, or 1 for a singular dependent block."""
+    nc3 = 3 * tr.ints[2]
+    for a in range(nc3):
+        for b in range(nc3):
+            K[a, b] = w.G[a, tr.dep[b]]
+        K[a, nc3] = rhs[a]
+    if _gauss_solve(K, nc3) != 0:
+        return 1
+    for b in range(nc3):
+        x[tr.dep_q[b]] -= K[b, nc3]
+    return 0
+
+
+@_njit
 def project_state(tr, w, q, v, tol, max_iter, info):
     """Move (q, v) onto the closures in place, as ``CrankSlider.project_position`` and
     ``project_velocity`` do: Newton steps on the dependent joints until the largest
@@ -911,23 +928,9 @@ def project_state(tr, w, q, v, tol, max_iter, info):
                 r = abs(w.res[a])
         if r < tol or it == max_iter:
             break
-        for a in range(nc3):
-            for b in range(nc3):
-                K[a, b] = w.G[a, tr.dep[b]]
-            K[a, nc3] = w.res[a]
-        if _gauss_solve(K, nc3) != 0:
+        if _dependent_step(tr, w, K, w.res, q) != 0:
             return 1
-        for b in range(nc3):
-            q[tr.dep_q[b]] -= K[b, nc3]
     info[0] = it
     info[1] = r
     # velocities: G v = 0 by the dependent joints (the last pass is at this q)
-    for a in range(nc3):
-        for b in range(nc3):
-            K[a, b] = w.G[a, tr.dep[b]]
-        K[a, nc3] = w.Gv[a]
-    if _gauss_solve(K, nc3) != 0:
-        return 1
-    for b in range(nc3):
-        v[tr.dep_q[b]] -= K[b, nc3]
-    return 0
+    return _dependent_step(tr, w, K, w.Gv, v)
