@@ -241,9 +241,13 @@ def export_tree(plant: CrankSlider, T: np.ndarray | None = None) -> TreeArrays:
     Parameters
     ----------
     plant : CrankSlider
-        An elastic plant (full or reduced).
+        An elastic plant (full or reduced), or the rigid plant (``elastic=False``:
+        4 joints, one closure, no compliant joints, so zero stiffness and
+        damping, and no modes: ``p_modes`` and ``pm_q`` have 0 rows; its five
+        stations are all the crank frame).
     T : ndarray, shape (nv, nr), optional
-        Basis; default the plant's reduced basis, or the identity for a full plant.
+        Basis; default the plant's reduced basis, or the identity for a full
+        or rigid plant.
     """
     from .plant import STATIONS
 
@@ -322,9 +326,12 @@ def export_tree(plant: CrankSlider, T: np.ndarray | None = None) -> TreeArrays:
     idx, w = plant.crank_projection()
     pth = np.zeros(nj)
     pth[idx] = w
-    md = plant.modes()
-    pm = np.zeros((plant.n_output_modes, nj))
-    pm[:, md.dofs] = plant._p_modes[:plant.n_output_modes]
+    if plant.elastic:
+        md = plant.modes()
+        pm = np.zeros((plant.n_output_modes, nj))
+        pm[:, md.dofs] = plant._p_modes[:plant.n_output_modes]
+    else:  # the rigid plant: no compliant joints (K = C = 0), no modes
+        pm = np.zeros((0, nj))
     ip_dep = list(int(i) for i in plant.dependent).index(plant.i_piston)
     ints = np.array([nj, nr, nc, plant.i_crank, plant.i_piston, 2 * nc, ip_dep, 0],
                     dtype=np.int64)
