@@ -21,7 +21,8 @@ from typing import Any, Protocol
 import numpy as np
 from scipy.integrate import solve_ivp
 
-__all__ = ["Integrator", "Segment", "SolveIvp", "FixedStepRK4", "CompiledRK4", "as_integrator"]
+__all__ = ["Integrator", "Segment", "SolveIvp", "FixedStepRK4", "CompiledRK4", "as_integrator",
+           "CompiledDOP853"]
 
 
 @dataclass
@@ -547,3 +548,190 @@ def as_integrator(method, options: dict) -> Integrator:
         raise TypeError(f"options {sorted(options)} go to the integrator's constructor when "
                         "method is an integrator object")
     return method
+
+
+class CompiledDOP853:
+    """scipy's DOP853 with its step loop and right-hand side compiled: the rigid plant's default.
+
+    The same run as :class:`SolveIvp` ``("DOP853")`` (carry_step on): each
+    chunk is one call of :func:`crank_slider.dop853_kernel.dop853_run`
+    (numba), scipy's DOP853 step for step - the tableau imported from scipy,
+    its initial-step selection, error norm, step-size control and dense
+    output - on the rigid plant's compiled right-hand side
+    (:func:`crank_slider.reduced_kernel.reduced_rhs` on the plant's own
+    Pinocchio model exported with the identity basis; the state is
+    ``PlantODE``'s ``(q, v, works)``). Only the order of the floating-point
+    sums differs from scipy's, so the accepted steps and right-hand sides are
+    scipy's and the states agree to rounding (``tests/test_compiled_dop853.py``).
+    A chunk that continues the previous one starts with its last step, as
+    :class:`SolveIvp` does.
+
+    Events as ``solve_ivp`` handles them (scipy's own ``find_active_events``
+    and ``handle_events`` on each step's dense output, with the event values at
+    the step ends vectorised for an event with a ``linear`` attribute, as
+    :class:`CompiledRK4`); a terminal event ends the chunk there (the compiled
+    loop has run to the chunk's end: those right-hand sides are counted in
+    ``nfev``). Where the plant is not the rigid plant, the forcing does not
+    compile (a user gas model or load function: :attr:`fallback_reason`) or
+    numba is missing, a chunk runs on ``SolveIvp("DOP853")`` instead;
+    ``simulate``'s ``stats["compiled"]`` says whether every chunk compiled.
+    ``max_wall_time`` is checked after each chunk. ``simulate`` takes the
+    output signals from :meth:`signals` (compiled too; ``solver_iterations``
+    0: no proximal iterations).
+    """
+
+    name = "DOP853"
+
+    def __init__(self) -> None:
+        self._python = SolveIvp("DOP853")
+        self.fallback_reason: str | None = None
+        self._last: tuple[Any, float, float] | None = None
+
+    def __repr__(self) -> str:
+        return "CompiledDOP853()"
+
+    def kernel(self, ode):
+        """The :class:`~crank_slider.dop853_kernel.RigidKernel` of ``ode`` (made once per
+        PlantODE), or None with :attr:`fallback_reason` set."""
+        cache = ode.__dict__.get("_compiled_dop853")
+        if cache is not None:
+            self.fallback_reason = cache[1]
+            return cache[0]
+        from . import force_kernels as fk
+        from .dop853_kernel import RigidKernel, kernels
+
+        rk, reason = None, None
+        if getattr(ode.plant, "elastic", True):
+            reason = "not the rigid plant"
+        elif kernels() is None:
+            reason = "numba is not available"
+        else:
+            try:
+                rk = RigidKernel(ode.plant, ode.forcing)
+            except fk.ForcingNotCompilable as exc:
+                reason = f"forcing not compilable: {exc.reason}"
+        ode.__dict__["_compiled_dop853"] = (rk, reason)
+        self.fallback_reason = reason
+        return rk
+
+    def run_info(self, ode) -> dict:
+        """Stats for ``simulate``: ``compiled`` (every chunk compiled), the chunks run each
+        way and, if any ran in Python, why."""
+        self.kernel(ode)
+        done = _chunk_counts(ode)
+        out = {"compiled": done[1] == 0 and done[0] > 0, "compiled_chunks": done[0],
+               "python_chunks": done[1]}
+        if done[1]:
+            out["compiled_fallback"] = self.fallback_reason
+        return out
+
+    def signals(self, ode, t, q, v) -> dict | None:
+        """Every output signal at the samples, compiled
+        (:meth:`~crank_slider.dop853_kernel.RigidKernel.signals`); None where
+        :meth:`kernel` is None (``simulate`` then computes them in Python)."""
+        rk = self.kernel(ode)
+        if rk is None or t.size == 0:
+            return None
+        return rk.signals(t, q, v)
+
+    def integrate(self, ode, t_span, y0, *, rtol, atol, events=()) -> Segment:
+        import time
+
+        from scipy.integrate._ivp.ivp import find_active_events, handle_events, prepare_events
+
+        from .dop853_kernel import STATUS_BUDGET, STATUS_FINISHED, STATUS_SINGULAR
+        from .dynamics import BudgetExceeded
+
+        rk = self.kernel(ode)
+        if rk is None:
+            _chunk_counts(ode)[1] += 1
+            return self._python.integrate(ode, t_span, y0, rtol=rtol, atol=atol, events=events)
+        _chunk_counts(ode)[0] += 1
+        t_a, t_b = float(t_span[0]), float(t_span[1])
+        y0 = np.asarray(y0, dtype=float)
+        n = y0.size
+        last = self._last
+        first = None
+        if last is not None and last[0] is ode and abs(last[1] - t_a) <= 1e-12 * max(1.0,
+                                                                                    abs(t_a)):
+            first = min(last[2], t_b - t_a)
+        events = list(events)
+        t_ev: list[list[float]] = [[] for _ in events]
+        y_ev: list[list[np.ndarray]] = [[] for _ in events]
+        stop, on_batch, hit = None, None, []
+        if events:
+            events, max_events, direction = prepare_events(events)
+            count = np.zeros(len(events))
+            g_last = np.array([float(_event_values(ev, np.array([t_a]), y0[None, :], rk)[0])
+                               for ev in events])
+            # terminal events with a linear form pause the compiled loop after the
+            # step where they change sign; any other terminal event: batches of 4 steps
+            term = [i for i in range(len(events)) if np.isfinite(max_events[i])]
+            lin = [i for i in term if getattr(events[i], "linear", None) is not None]
+            if lin:
+                rows = np.zeros((len(lin), n))
+                for r, i in enumerate(lin):
+                    idx, wts, _ = events[i].linear
+                    np.add.at(rows[r], np.asarray(idx), np.asarray(wts, dtype=float))
+                stop = (rows, np.array([float(events[i].linear[2]) for i in lin]),
+                        direction[lin])
+
+            def on_batch(ts_b, yold_b, fd_b, y_b):
+                # solve_ivp's event handling on this batch's steps, in order
+                ends = np.vstack([yold_b[1:], y_b[None, :]])
+                gs = np.array([_event_values(ev, ts_b[1:], ends, rk) for ev in events])
+                gs = np.hstack([g_last[:, None], gs])  # (ne, m + 1)
+                g_last[:] = gs[:, -1]
+                up = (gs[:, :-1] <= 0) & (gs[:, 1:] >= 0)
+                down = (gs[:, :-1] >= 0) & (gs[:, 1:] <= 0)
+                d = direction[:, None]
+                mask = (up & (d > 0)) | (down & (d < 0)) | ((up | down) & (d == 0))
+                batch = rk.dense(ts_b, yold_b, fd_b)
+                for j in np.flatnonzero(mask.any(axis=0)):
+                    active = find_active_events(gs[:, j], gs[:, j + 1], direction)
+                    step = batch.step(j)
+                    count[active] += 1
+                    idx, roots, terminate = handle_events(step, events, active, count,
+                                                          max_events, ts_b[j], ts_b[j + 1])
+                    for e, te in zip(idx, roots, strict=True):
+                        t_ev[e].append(float(te))
+                        y_ev[e].append(step(te))
+                    if terminate:
+                        hit.append((float(roots[-1]), step))
+                        return True
+                return False
+
+        cap = np.inf if ode.max_nfev is None else ode.max_nfev - ode.nfev
+        batch = 4 if events and len(term) > len(lin) else 512
+        status, ts, yold, fd, y_end, nfev = rk.run(t_a, t_b, y0, rtol, atol, first,
+                                                   max_nfev=cap, max_steps=batch, stop=stop,
+                                                   on_batch=on_batch)
+        ode.nfev += nfev
+        if status == STATUS_BUDGET and not hit:
+            self._last = None
+            raise BudgetExceeded(f"{ode.nfev} right-hand sides done, the next step would pass "
+                                 f"the budget max_nfev = {ode.max_nfev}, at t = {ts[-1]:.6g} s")
+        if ode._deadline is not None and time.perf_counter() > ode._deadline:
+            raise BudgetExceeded(f"wall time above the budget max_wall_time = "
+                                 f"{ode.max_wall_time:.3g} s at t = {ts[-1]:.6g} s")
+        m = ts.size - 1
+        sol = rk.dense(ts, yold, fd) if m else None
+        t_evs = [np.array(x) for x in t_ev]
+        y_evs = [np.array(x).reshape(-1, n) for x in y_ev]
+        if hit:
+            te, step = hit[0]
+            self._last = None
+            return Segment(te, step(te), sol, 1, "A termination event occurred.", t_evs, y_evs)
+        if status != STATUS_FINISHED:
+            self._last = None
+            msg = (f"singular KKT matrix near t = {ts[-1]:.6g} s" if status == STATUS_SINGULAR
+                   else "Required step size is less than spacing between numbers.")
+            return Segment(float(ts[-1]), y_end.copy(), sol, -1, msg, t_evs, y_evs)
+        # as SolveIvp: the last step ends at t_b (clipped); the one before it is the
+        # solver's own choice when there are several
+        h = float(ts[-1] - ts[-2]) if ts.size < 3 else float(max(ts[-1] - ts[-2],
+                                                                  ts[-2] - ts[-3]))
+        self._last = (ode, float(ts[-1]), h)
+        return Segment(t_b, y_end.copy(), sol, 0,
+                       "The solver successfully reached the end of the integration interval.",
+                       t_evs, y_evs)

@@ -703,7 +703,14 @@ class CrankSlider:
         """(solve_ivp method, rtol) that :func:`~crank_slider.simulate.simulate` uses by default.
 
         Rigid plant: DOP853 at rtol 1e-10 (not stiff; explicit high order was
-        cheapest in right-hand sides per revolution). Elastic plant: Radau at
+        cheapest in right-hand sides per revolution), since issue 12 as
+        :class:`~crank_slider.integrators.CompiledDOP853`: scipy's DOP853 step
+        for step (the same accepted steps and right-hand sides, states equal to
+        rounding) with the step loop and the right-hand side compiled (numba,
+        the plant's own Pinocchio model through
+        :func:`~crank_slider.tree_kernel.export_tree`); a forcing that does not
+        compile runs on ``SolveIvp("DOP853")``; ``method="DOP853"`` gives the
+        Python run. Elastic plant: Radau at
         rtol 1e-4 with the modal Jacobian (``PlantODE.jac``), from
         ``simulate``'s default start (lumped modes above 3 kHz quasi-static).
         The lumped shaft's highest modes reach ~1e5 Hz, so an explicit method
@@ -743,7 +750,13 @@ class CrankSlider:
             # the same RK4 with its steps and signals compiled where the forcing
             # compiles (FixedStepRK4 chunk by chunk otherwise; stats["compiled"])
             return CompiledRK4(self.reduced_step), 1e-4
-        return ("Radau", 1e-4) if self.elastic else ("DOP853", 1e-10)
+        if not self.elastic:
+            from .integrators import CompiledDOP853
+
+            # scipy's DOP853 step for step, its steps and right-hand sides compiled
+            # where the forcing compiles (SolveIvp("DOP853") chunk by chunk otherwise)
+            return CompiledDOP853(), 1e-10
+        return "Radau", 1e-4
 
     #: omega_max * step of the reduced plant's default RK4 (stability limit 2.83)
     REDUCED_OMEGA_STEP = 2.0
