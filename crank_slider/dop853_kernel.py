@@ -455,16 +455,19 @@ class RigidKernel:
             guess, 12 a step tried, 3 an accepted step's dense output).
 
         ``stop`` = (rows (ne, n), consts (ne,), directions (ne,)): linear events
-        after whose sign change the loop pauses; ``on_batch(ts, yold, fd, y)``
-        is called after each kernel call with that call's steps (ts from the
-        previous step end) and returns True to end the run there (the status
-        is then ``STATUS_PAUSED``).
+        after whose sign change the loop pauses; ``on_batch(ts, yold, fd, y,
+        paused)`` is called after each kernel call with that call's steps (ts
+        from the previous step end) and whether a stop event paused it, and
+        returns True to end the run there (the status is then ``STATUS_PAUSED``).
         """
         n = self.n
         st = np.array([float(t_a), 0.0, 0.0, 0.0])
         y = np.array(y0, dtype=float)
         f = np.zeros(n)
-        atol = np.ascontiguousarray(np.broadcast_to(np.asarray(atol, dtype=float), (n,)))
+        atol = np.asarray(atol, dtype=float)
+        if atol.shape != (n,):  # simulate passes a vector; a scalar as solve_ivp takes it
+            atol = np.full(n, float(atol))
+        atol = np.ascontiguousarray(atol)
         first = 0.0 if first_step is None else float(first_step)
         parts_t, parts_y, parts_f = [np.array([float(t_a)])], [], []
         if stop is None:
@@ -486,7 +489,8 @@ class RigidKernel:
             parts_t.append(ts[1:k + 1])
             parts_y.append(yold[:k])
             parts_f.append(fd[:k])
-            if on_batch is not None and k and on_batch(ts[:k + 1], yold[:k], fd[:k], y):
+            if on_batch is not None and k and on_batch(ts[:k + 1], yold[:k], fd[:k], y,
+                                                       status == STATUS_PAUSED):
                 status = STATUS_PAUSED
                 break
             if grow:

@@ -676,8 +676,16 @@ class CompiledDOP853:
                 stop = (rows, np.array([float(events[i].linear[2]) for i in lin]),
                         direction[lin])
 
-            def on_batch(ts_b, yold_b, fd_b, y_b):
-                # solve_ivp's event handling on this batch's steps, in order
+            only_stops = len(lin) == len(events)
+
+            def on_batch(ts_b, yold_b, fd_b, y_b, paused):
+                # solve_ivp's event handling on this batch's steps, in order; where
+                # every event is a stop event of the loop, a batch it did not pause
+                # has no sign change (the loop applied find_active_events' test)
+                if only_stops and not paused:
+                    g_last[:] = [float(_event_values(ev, ts_b[-1:], y_b[None, :], rk)[0])
+                                 for ev in events]
+                    return False
                 ends = np.vstack([yold_b[1:], y_b[None, :]])
                 gs = np.array([_event_values(ev, ts_b[1:], ends, rk) for ev in events])
                 gs = np.hstack([g_last[:, None], gs])  # (ne, m + 1)

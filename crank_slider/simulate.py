@@ -756,6 +756,11 @@ def evaluate_signals(plant: CrankSlider, t: np.ndarray, q: np.ndarray, v: np.nda
 
 def _sensor_signals(plant, q: np.ndarray) -> dict:
     n = q.shape[0]
+    if not plant.elastic:
+        # the rigid plant's stations are all the crank frame: every angle is the
+        # crank joint's (station_kinematics), here over all samples at once
+        th = np.array(q[:, plant.i_crank], dtype=float)
+        return {"y1": th, "y2": th.copy(), "y3": np.zeros(n), "throw_angle": th.copy()}
     out = {k: np.zeros(n) for k in ("y1", "y2", "y3", "throw_angle")}
     for i in range(n):
         # gear, journal1, journal2, flywheel, pin
