@@ -62,11 +62,13 @@ class OursRigid:
         self.ref = QuadratureReference(self.params, 0.0, self.w,
                                        theta_max=CYCLES * CYCLE_RAD * 1.2 + 0.5)
 
-    def run(self, method: str, rtol: float, project_every_deg: float = 30.0):
+    def run(self, method, rtol: float, project_every_deg: float = 30.0,
+            outputs: str = "sensors"):
+        """One run; ``method`` None: the plant's default integrator."""
         return simulate(self.plant, (0.0, self.t_end), theta_dot0=self.w, gas=None,
                         friction=False, load=0.0, method=method, rtol=rtol,
                         project_every_deg=project_every_deg, output_step_deg=1.0,
-                        outputs="sensors")
+                        outputs=outputs)
 
     def error(self, res) -> float:
         p = self.plant
