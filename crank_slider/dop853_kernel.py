@@ -111,7 +111,9 @@ def dop853_run(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v,
     g_prev : ndarray, shape (ne,)
         In/out: their values at st[0].
     st : ndarray, shape (4,)
-        In/out: [t (s), h_abs (s), right-hand sides done, 0].
+        In/out: [t (s), h_abs (s), right-hand sides done, stop flag]; the flag
+        is set to 1 where a stop event changed sign in this call's last step
+        (the loop pauses there, or it ended the chunk).
     y, f : ndarray, shape (n,)
         In/out: the state and its derivative at st[0].
     K, yt, scale : (16, n), (n,), (n,) scratch.
@@ -163,6 +165,7 @@ def dop853_run(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v,
                 h1 = (0.01 / max(d1, d2)) ** (1.0 / 8.0)
             st[1] = min(100 * h0, h1, interval)
     Ts[0] = t
+    st[3] = 0.0
     k = 0
     status = STATUS_RUNNING
     while k < max_steps:
@@ -278,9 +281,6 @@ def dop853_run(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v,
         st[1] = h_abs
         k += 1
         Ts[k] = t
-        if t - t_bound >= 0:
-            status = STATUS_FINISHED
-            break
         hit = False
         for e in range(ev_c.size):
             g = ev_c[e]
@@ -293,6 +293,11 @@ def dop853_run(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v,
             d = ev_dir[e]
             if (up and d > 0) or (down and d < 0) or ((up or down) and d == 0):
                 hit = True
+        if hit:
+            st[3] = 1.0
+        if t - t_bound >= 0:
+            status = STATUS_FINISHED
+            break
         if hit:
             status = STATUS_PAUSED
             break
@@ -457,7 +462,8 @@ class RigidKernel:
         ``stop`` = (rows (ne, n), consts (ne,), directions (ne,)): linear events
         after whose sign change the loop pauses; ``on_batch(ts, yold, fd, y,
         paused)`` is called after each kernel call with that call's steps (ts
-        from the previous step end) and whether a stop event paused it, and
+        from the previous step end) and whether a stop event changed sign in its
+        last step (it paused the loop or ended the chunk), and
         returns True to end the run there (the status is then ``STATUS_PAUSED``).
         """
         n = self.n
@@ -490,7 +496,7 @@ class RigidKernel:
             parts_y.append(yold[:k])
             parts_f.append(fd[:k])
             if on_batch is not None and k and on_batch(ts[:k + 1], yold[:k], fd[:k], y,
-                                                       status == STATUS_PAUSED):
+                                                       st[3] != 0.0):
                 status = STATUS_PAUSED
                 break
             if grow:

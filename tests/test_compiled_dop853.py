@@ -272,3 +272,18 @@ def test_compiled_signals_equal_evaluate_signals_on_the_same_states(rigid):
         else:
             scale = max(float(np.max(np.abs(val))), 1e-300)
             assert np.max(np.abs(r.signals[k] - val)) <= 1e-9 * scale, k
+
+
+def test_stop_event_in_the_chunks_last_step(rigid):
+    # a terminal crank-angle event crossed in the last step of a chunk (here
+    # the only chunk: 1.44 deg asked, the event at 0.72 deg, as the command
+    # line's `simulate --cycles 0.001` runs it): the loop ends the chunk there
+    # and must still hand the step to the event pass. Stops at the target to
+    # 1e-9 rad (the locator's tolerance), as scipy's run does
+    w = 700 * math.pi / 30
+    target = 0.001 * 4 * math.pi
+    ev = crank_angle_event(rigid, target, terminal=True, direction=1)
+    for method in (None, "DOP853"):
+        r = simulate(rigid, (0.0, 2 * target / w), theta_dot0=w, events=[ev], method=method)
+        assert r.status == 1 and r.t_events[0].size == 1, (method, r.message)
+        assert r.theta[-1] == pytest.approx(target, abs=1e-9)
