@@ -105,6 +105,10 @@ class PlantODE:
         Right-hand sides allowed; one more raises :class:`BudgetExceeded`.
     max_wall_time : float, optional
         Wall-clock seconds allowed from the first call of :meth:`start`.
+    use_full_kernel : bool
+        For the full lumped elastic plant under a compiled forcing: run the
+        compiled right-hand side and Jacobian (:attr:`full_kernel`; default
+        True). False: Pinocchio's ``constraintDynamics`` path (for checks).
 
     Attributes
     ----------
@@ -119,10 +123,17 @@ class PlantODE:
         (:func:`crank_slider.force_kernels.compile_forcing`), else why not (a
         Python gas model or load function): they then run through the
         forcing's callables and :meth:`CrankSlider.applied_forces`.
+    full_kernel : FullKernel or None
+        For the full lumped elastic plant under a compiled forcing: the
+        compiled right-hand side, modal Jacobian and signals
+        (:mod:`crank_slider.full_kernel`) that :meth:`__call__` and
+        :meth:`jac` then run (one compiled call each); None otherwise, with
+        :attr:`full_kernel_reason` saying why (today's path: Pinocchio's
+        ``constraintDynamics`` and the KKT factorisation).
     """
 
     def __init__(self, plant: CrankSlider, forcing: Forcing, *, max_nfev: int | None = None,
-                 max_wall_time: float | None = None) -> None:
+                 max_wall_time: float | None = None, use_full_kernel: bool = True) -> None:
         self.plant = plant
         self.forcing = forcing
         self.nq, self.nv, self.nw = plant.nq, plant.nv, len(WORK_NAMES)
@@ -160,6 +171,25 @@ class PlantODE:
         # (data untouched: constraintDynamics runs its own kinematics); a
         # reduced plant's KKT solve reads the Pinocchio pass from data
         self._fill_data = plant.basis is not None
+        # the full lumped plant's compiled right-hand side (full_kernel) when the forcing packs
+        self.full_kernel = None
+        self.full_kernel_reason = "not the full lumped elastic plant" \
+            if (not plant.elastic or plant.basis is not None) else self.compiled_reason
+        if not use_full_kernel:
+            self.full_kernel_reason = "use_full_kernel=False"
+        elif self._compiled is not None and plant.elastic and plant.basis is None:
+            from .full_kernel import FullKernelUnavailable, full_kernel
+
+            try:
+                self.full_kernel = full_kernel(plant)
+            except FullKernelUnavailable as exc:
+                self.full_kernel_reason = exc.reason
+            else:
+                self.full_kernel_reason = None
+                fkl = self.full_kernel
+                self._fk_args = (fkl.fb, fkl.ib, fkl.hdr, self._compiled.consts,
+                                 self._compiled.gas_tab)
+                self._fk_rhs = fkl._rhs
         # only a LoadModel reads the crank state: skip the projections otherwise
         self._load_reads_state = isinstance(forcing.load, LoadModel)
         # q of the last constrained-dynamics call of the full plant: its
@@ -240,7 +270,11 @@ class PlantODE:
         plant = self.plant
         nq, nv = self.nq, self.nv
         q = y[:nq]
-        if self._last_q is not None and np.array_equal(self._last_q, q):
+        fkl = self.full_kernel
+        if fkl is not None and np.array_equal(fkl.work.q, q):
+            # the compiled kernel's last pass (a right-hand side or Jacobian) was at q
+            res = fkl.work.res
+        elif fkl is None and self._last_q is not None and np.array_equal(self._last_q, q):
             # the right-hand side at this state (Radau's last call of a step)
             # left its closure errors in the constraint datas
             from . import _pin as P
@@ -260,6 +294,15 @@ class PlantODE:
         """dy/dt at (t, y), shape (n,)."""
         self.nfev += 1
         self._check_budget(t)
+        if self.full_kernel is not None:
+            if y.dtype != np.float64 or not y.flags.c_contiguous:
+                y = np.ascontiguousarray(y, dtype=float)
+            dy = np.empty(self.n)
+            info = self._fk_rhs(*self._fk_args, float(t), y, dy)
+            if info != 0:
+                raise np.linalg.LinAlgError(f"singular mass or closure matrix (pivot {info}) "
+                                            f"at t = {t:.6g} s")
+            return dy
         nq, nv = self.nq, self.nv
         q, v = y[:nq], y[nq:nq + nv]
         a, power = self.evaluate(t, q, v)[:2]
@@ -279,8 +322,13 @@ class PlantODE:
         left out (they are slow next to the lumped modes: the implicit
         solver's Newton iteration absorbs them). The works' rows are zero
         (no derivative depends on the works, which are quadratures).
+        With :attr:`full_kernel` the same matrix from the compiled CRBA and LTL
+        factorisation (A exact; Pinocchio's KKT inverse differs from it by its
+        regularisation, ~3e-11 of max |A|).
         """
         self.njev += 1
+        if self.full_kernel is not None:
+            return self.full_kernel.jac(y)
         self._last_q = None  # the Jacobian's constraintDynamics overwrites the datas
         nq, nv = self.nq, self.nv
         q = y[:nq]

@@ -629,7 +629,7 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
     signals = fast(ode, t_out, q_out, v_out) if fast is not None else None
     if signals is None and outputs == "all":
         signals = _signals(plant, t_out, q_out, v_out, gas_model, pcc, load_fn, load_desc,
-                           friction)
+                           friction, compiled=ode._compiled)
     elif signals is None:
         signals = _sensor_signals(plant, q_out)
     signals.update(works)
@@ -765,8 +765,15 @@ def _sensor_signals(plant, q: np.ndarray) -> dict:
     return out
 
 
-def _signals(plant, t, qs, vs, gas_model, pcc, load_fn, load_const, friction) -> dict:
+def _signals(plant, t, qs, vs, gas_model, pcc, load_fn, load_const, friction, *,
+             compiled=None, kernel: bool = True) -> dict:
     """Every signal at the samples.
+
+    The full lumped elastic plant under a forcing that compiles
+    (``compiled``: its :class:`~crank_slider.force_kernels.CompiledForcing`, else
+    packed here): one compiled call for all samples
+    (:meth:`crank_slider.full_kernel.FullKernel.signals`; ``solver_iterations``
+    0, a direct solve). ``kernel=False`` or anything else: the path below.
 
     Per sample: the stations' kinematics (the compiled chain for the full
     lumped plant), the forces, one constrained-dynamics call, whose
@@ -784,6 +791,10 @@ def _signals(plant, t, qs, vs, gas_model, pcc, load_fn, load_const, friction) ->
     n = t.size
     nv, ns = plant.nv, len(STATIONS)
     forcing = Forcing(gas_model, pcc, load_fn if load_fn is not None else load_const, friction)
+    if kernel and n and plant.elastic and plant.basis is None:
+        fast = _full_kernel_signals(plant, forcing, compiled, t, qs, vs)
+        if fast is not None:
+            return fast
     m, d = plant.model, plant.data
     area = plant.params.piston_area
     ip = plant.i_piston
@@ -863,3 +874,18 @@ def _signals(plant, t, qs, vs, gas_model, pcc, load_fn, load_const, friction) ->
     for k, val in out.items():
         signals.setdefault(k, val)
     return signals
+
+
+def _full_kernel_signals(plant, forcing, compiled, t, qs, vs) -> dict | None:
+    """The full lumped plant's signals in one compiled call, or None where the forcing or
+    the kernel does not compile (the caller takes the Pinocchio path)."""
+    from . import force_kernels as fk
+    from .full_kernel import FullKernelUnavailable, full_kernel
+    from .reduced_kernel import _compiled_forcing
+
+    try:
+        kern = full_kernel(plant)
+        cf = compiled if compiled is not None else _compiled_forcing(plant, forcing)
+    except (FullKernelUnavailable, fk.ForcingNotCompilable):
+        return None
+    return kern.signals(cf, t, qs, vs)

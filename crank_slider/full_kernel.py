@@ -1,0 +1,766 @@
+"""The full lumped elastic plant's right-hand side, modal Jacobian and signals, compiled.
+
+One state's dynamics of the full plant (every joint its own coordinate, the
+two closures kept by Baumgarte-stabilised constraint rows, as Pinocchio's
+``constraintDynamics`` solves them in :meth:`CrankSlider.accelerations`) in
+O(n) tree passes plus a 6-row Schur solve:
+
+1. :func:`crank_slider.tree_kernel.tree_pass` (kinematics, velocities, bias
+   accelerations, closure residual e, Jacobian G, G v and drift gamma, the
+   stations) and :func:`~crank_slider.tree_kernel.nle_joint` (RNEA with
+   gravity: h);
+2. the applied forces tau (springs, damping, gas, load, friction and their
+   powers) by :func:`crank_slider.force_kernels.plant_forces`;
+3. the joint-space mass matrix M by the composite-rigid-body algorithm
+   (:func:`crba`, world-frame composite inertias summed up the parent
+   array) and its tree-sparse factorisation M = L^T L (:func:`ltl`,
+   Featherstone, *Rigid Body Dynamics Algorithms* (2008) sec. 6.5: L has
+   the sparsity of M, the ancestors of each joint);
+4. the closure's Schur solve (:func:`full_accelerations`)
+
+       M a - G^T lambda = tau - h,   G a = -gamma - Kd G v - Kp e,
+
+   with Y = L^-T [G^T | tau - h], (Y_G^T Y_G) lambda = b - Y_G^T y_f and
+   a = L^-1 (y_f + Y_G lambda) (Kp, Kd the plant's Baumgarte gains).
+
+The modal Jacobian of :meth:`PlantODE.jac` (da/dq = -A K, da/dv = -A C, A =
+M^-1 - M^-1 G^T (G M^-1 G^T)^-1 G M^-1 the constrained inverse mass) comes
+from the same factorisation (:func:`full_jac`), and the output signals of
+``simulate`` from :func:`crank_slider.reduced_kernel.signals_at` compiled with
+this module's :func:`full_accelerations` in place of the reduced KKT solve
+(the identity basis: the same signal code for both plants).
+
+Calls from Python are cheap: numba unboxes each array argument (about 0.5 us
+each; the 60 arrays of ``TreeArrays`` + ``TreeWork`` cost ~29 us a call), so
+:class:`FullKernel` packs them once per plant into one float64 and one int64
+buffer and a header of offsets and shapes, and the kernels rebuild the named
+tuples as views inside numba (:func:`_trees`).
+
+Units: SI (rad, m, s, kg, N, N m, Pa) throughout.
+"""
+
+from __future__ import annotations
+
+import math
+import types
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from . import force_kernels as fk
+from .force_kernels import plant_forces  # replaced by the compiled one in kernels()
+from .tree_kernel import (
+    TreeArrays,
+    TreeWork,
+    _gauss_solve,
+    export_tree,
+    new_work,
+    nle_joint,
+    tree_pass,
+)
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .force_kernels import CompiledForcing
+    from .plant import CrankSlider
+
+__all__ = ["FullKernel", "full_kernel", "kernels", "crba", "ltl", "full_accelerations",
+           "full_rhs", "full_jac", "FullKernelUnavailable"]
+
+N_WORKS = 9  # len(dynamics.WORK_NAMES)
+
+#: the fields of TreeArrays and TreeWork as _trees rebuilds them: (name, dtype kind, ndim);
+#: FullKernel checks the exported tuples against it (a field added to either tuple must be
+#: added here and in _trees)
+_TREE_LAYOUT = (
+    ("parent", "i", 1), ("kind", "i", 1), ("axis", "f", 2), ("pl_R", "f", 3),
+    ("pl_p", "f", 2), ("pl_eye", "i", 1), ("ax_k", "i", 1), ("ax_sign", "f", 1),
+    ("mass", "f", 1), ("com", "f", 2), ("inertia", "f", 3), ("massive", "i", 1),
+    ("T", "f", 2), ("tnz", "i", 2), ("tnz_n", "i", 1), ("act", "i", 2), ("act_n", "i", 1),
+    ("act_par", "i", 2), ("fr_joint", "i", 1), ("fr_R", "f", 3), ("fr_p", "f", 2),
+    ("gravity", "f", 1), ("k_idx", "i", 1), ("k_val", "f", 1), ("Kz", "f", 2),
+    ("Cz", "f", 2), ("ints", "i", 1), ("floats", "f", 1), ("dep", "i", 1), ("dep_q", "i", 1),
+    ("crank_col", "i", 1), ("p_theta", "f", 1), ("p_modes", "f", 2), ("pth_q", "f", 1),
+    ("pm_q", "f", 2), ("T_pinv", "f", 2))
+_WORK_LAYOUT = (
+    ("R", "f", 3), ("p", "f", 2), ("S", "f", 2), ("V", "f", 2), ("A", "f", 2),
+    ("Jr", "f", 3), ("F", "f", 2), ("fR", "f", 3), ("fp", "f", 2), ("res", "f", 1),
+    ("G", "f", 2), ("Gv", "f", 1), ("gamma", "f", 1), ("ang", "f", 1), ("w_st", "f", 1),
+    ("jz", "f", 2), ("h", "f", 1), ("Mz", "f", 2), ("kkt", "f", 2), ("mom", "f", 2),
+    ("q", "f", 1), ("v", "f", 1), ("cw", "f", 2), ("Icw", "f", 3))
+#: what the right-hand side reads besides the trees, after them in the header:
+#: the plant's force arrays (plant.force_arrays()), scratch, the joint-space
+#: constrained inverse mass of the last full_jac and a zero velocity
+_EXTRA_LAYOUT = (
+    ("k_idx", "i", 1), ("k", "f", 1), ("c_mat", "f", 2), ("crank_idx", "i", 1),
+    ("crank_w", "f", 1), ("fo", "f", 1), ("tau", "f", 1), ("acc", "f", 1), ("lam", "f", 1),
+    ("a_inv", "f", 2), ("v_zero", "f", 1), ("runs", "i", 3), ("nruns", "i", 1))
+_N_TREE = len(_TREE_LAYOUT)
+_N_WORK = len(_WORK_LAYOUT)
+_X0 = _N_TREE + _N_WORK  # header row of the first extra
+
+
+class FullKernelUnavailable(RuntimeError):
+    """The compiled full-plant kernel cannot serve this plant (``reason`` says why)."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
+
+
+# ------------------------------------------------------------ buffer views
+def _a1(buf, hdr, k):
+    o = hdr[k, 0]
+    return buf[o:o + hdr[k, 1]]
+
+
+def _a2(buf, hdr, k):
+    o = hdr[k, 0]
+    n0 = hdr[k, 1]
+    n1 = hdr[k, 2]
+    return buf[o:o + n0 * n1].reshape((n0, n1))
+
+
+def _a3(buf, hdr, k):
+    o = hdr[k, 0]
+    n0 = hdr[k, 1]
+    n1 = hdr[k, 2]
+    n2 = hdr[k, 3]
+    return buf[o:o + n0 * n1 * n2].reshape((n0, n1, n2))
+
+
+def _trees(fb, ib, hdr):
+    """(TreeArrays, TreeWork) as views of the packed buffers (_TREE_LAYOUT, _WORK_LAYOUT)."""
+    tr = TreeArrays(
+        _a1(ib, hdr, 0),
+        _a1(ib, hdr, 1),
+        _a2(fb, hdr, 2),
+        _a3(fb, hdr, 3),
+        _a2(fb, hdr, 4),
+        _a1(ib, hdr, 5),
+        _a1(ib, hdr, 6),
+        _a1(fb, hdr, 7),
+        _a1(fb, hdr, 8),
+        _a2(fb, hdr, 9),
+        _a3(fb, hdr, 10),
+        _a1(ib, hdr, 11),
+        _a2(fb, hdr, 12),
+        _a2(ib, hdr, 13),
+        _a1(ib, hdr, 14),
+        _a2(ib, hdr, 15),
+        _a1(ib, hdr, 16),
+        _a2(ib, hdr, 17),
+        _a1(ib, hdr, 18),
+        _a3(fb, hdr, 19),
+        _a2(fb, hdr, 20),
+        _a1(fb, hdr, 21),
+        _a1(ib, hdr, 22),
+        _a1(fb, hdr, 23),
+        _a2(fb, hdr, 24),
+        _a2(fb, hdr, 25),
+        _a1(ib, hdr, 26),
+        _a1(fb, hdr, 27),
+        _a1(ib, hdr, 28),
+        _a1(ib, hdr, 29),
+        _a1(ib, hdr, 30),
+        _a1(fb, hdr, 31),
+        _a2(fb, hdr, 32),
+        _a1(fb, hdr, 33),
+        _a2(fb, hdr, 34),
+        _a2(fb, hdr, 35),
+    )
+    tw = TreeWork(
+        _a3(fb, hdr, 36),
+        _a2(fb, hdr, 37),
+        _a2(fb, hdr, 38),
+        _a2(fb, hdr, 39),
+        _a2(fb, hdr, 40),
+        _a3(fb, hdr, 41),
+        _a2(fb, hdr, 42),
+        _a3(fb, hdr, 43),
+        _a2(fb, hdr, 44),
+        _a1(fb, hdr, 45),
+        _a2(fb, hdr, 46),
+        _a1(fb, hdr, 47),
+        _a1(fb, hdr, 48),
+        _a1(fb, hdr, 49),
+        _a1(fb, hdr, 50),
+        _a2(fb, hdr, 51),
+        _a1(fb, hdr, 52),
+        _a2(fb, hdr, 53),
+        _a2(fb, hdr, 54),
+        _a2(fb, hdr, 55),
+        _a1(fb, hdr, 56),
+        _a1(fb, hdr, 57),
+        _a2(fb, hdr, 58),
+        _a3(fb, hdr, 59),
+    )
+    return tr, tw
+
+
+# ------------------------------------------------------------- dynamics
+def ancestor_runs(tr, runs, nruns):
+    """Each joint's ancestors as runs of consecutive indices, nearest first: runs[i, r] =
+    (s, e) with s <= e, every joint of (s, e] the child of the one before (so the joints
+    s..e are ancestors of i and, for x in the run, x's ancestors are s..x-1 and the
+    later runs). nruns[i] runs (0 for a root joint). runs (nj, >= max depth, 2)."""
+    par = tr.parent
+    for i in range(tr.ints[0]):
+        nr = 0
+        j = par[i]
+        while j >= 0:
+            e = j
+            while j > 0 and par[j] == j - 1:
+                j -= 1
+            runs[i, nr, 0] = j
+            runs[i, nr, 1] = e
+            nr += 1
+            j = par[j]
+        nruns[i] = nr
+
+
+def crba(tr, w, runs, nruns, L):
+    """The joint-space mass matrix M (kg m^2, kg m, kg) at the last ``tree_pass``: its
+    diagonal and the entries L[i, j] for each ancestor j of joint i (the lower triangle
+    on M's tree sparsity; nothing else is written). Composite-rigid-body algorithm with
+    world-frame composite inertias (mass, first moment m c about the world origin,
+    rotational inertia about the origin), summed up the parent array:
+    M[i, j] = S_j . (I_c(i) S_i). runs, nruns: :func:`ancestor_runs`."""
+    nj = tr.ints[0]
+    cm = np.zeros(nj)
+    ch = np.zeros((nj, 3))
+    ci = np.zeros((nj, 3, 3))
+    for i in range(nj):
+        if tr.massive[i]:
+            m = tr.mass[i]
+            cx, cy, cz = w.cw[i, 0], w.cw[i, 1], w.cw[i, 2]
+            cm[i] = m
+            ch[i, 0], ch[i, 1], ch[i, 2] = m * cx, m * cy, m * cz
+            cc = cx * cx + cy * cy + cz * cz
+            c3 = (cx, cy, cz)
+            for a in range(3):
+                for b in range(3):
+                    ci[i, a, b] = w.Icw[i, a, b] - m * c3[a] * c3[b]
+                ci[i, a, a] += m * cc
+    for i in range(nj - 1, -1, -1):
+        par = tr.parent[i]
+        if par >= 0:
+            cm[par] += cm[i]
+            for a in range(3):
+                ch[par, a] += ch[i, a]
+                for b in range(3):
+                    ci[par, a, b] += ci[i, a, b]
+    S = w.S
+    for i in range(nj):
+        s0, s1, s2, s3, s4, s5 = S[i, 0], S[i, 1], S[i, 2], S[i, 3], S[i, 4], S[i, 5]
+        m = cm[i]
+        h0, h1, h2 = ch[i, 0], ch[i, 1], ch[i, 2]
+        # force of the composite body moving with S_i: l = m s_lin + s_ang x h,
+        # n = h x s_lin + I_o s_ang
+        l0 = m * s0 + s4 * h2 - s5 * h1
+        l1 = m * s1 + s5 * h0 - s3 * h2
+        l2 = m * s2 + s3 * h1 - s4 * h0
+        n0 = h1 * s2 - h2 * s1 + ci[i, 0, 0] * s3 + ci[i, 0, 1] * s4 + ci[i, 0, 2] * s5
+        n1 = h2 * s0 - h0 * s2 + ci[i, 1, 0] * s3 + ci[i, 1, 1] * s4 + ci[i, 1, 2] * s5
+        n2 = h0 * s1 - h1 * s0 + ci[i, 2, 0] * s3 + ci[i, 2, 1] * s4 + ci[i, 2, 2] * s5
+        L[i, i] = s0 * l0 + s1 * l1 + s2 * l2 + s3 * n0 + s4 * n1 + s5 * n2
+        for r in range(nruns[i]):
+            for j in range(runs[i, r, 0], runs[i, r, 1] + 1):
+                L[i, j] = S[j, 0] * l0 + S[j, 1] * l1 + S[j, 2] * l2 + S[j, 3] * n0 \
+                    + S[j, 4] * n1 + S[j, 5] * n2
+
+
+def ltl(tr, runs, nruns, L):
+    """M = L^T L in place on the entries :func:`crba` wrote (Featherstone's LTL
+    factorisation on the parent array: no fill-in outside each joint's ancestors; the
+    inner loops over runs of consecutive ancestors). Returns 0, or k + 1 if the pivot
+    of joint k is not positive."""
+    nj = tr.ints[0]
+    for k in range(nj - 1, -1, -1):
+        d = L[k, k]
+        if not d > 0.0:
+            return k + 1
+        d = math.sqrt(d)
+        L[k, k] = d
+        inv = 1.0 / d
+        nr = nruns[k]
+        for r in range(nr):
+            for i in range(runs[k, r, 0], runs[k, r, 1] + 1):
+                L[k, i] *= inv
+        # L[i, j] -= L[k, i] L[k, j] for i an ancestor of k and j = i or an ancestor of i:
+        # for i in run r, j in s_r..i and the later runs
+        for r in range(nr):
+            s_r = runs[k, r, 0]
+            for i in range(s_r, runs[k, r, 1] + 1):
+                lki = L[k, i]
+                for j in range(s_r, i + 1):
+                    L[i, j] -= lki * L[k, j]
+                for rr in range(r + 1, nr):
+                    for j in range(runs[k, rr, 0], runs[k, rr, 1] + 1):
+                        L[i, j] -= lki * L[k, j]
+    return 0
+
+
+def _solve_lt(tr, runs, nruns, L, b):
+    """b := L^-T b in place (b (nj,))."""
+    for i in range(tr.ints[0] - 1, -1, -1):
+        x = b[i] / L[i, i]
+        b[i] = x
+        for r in range(nruns[i]):
+            for j in range(runs[i, r, 0], runs[i, r, 1] + 1):
+                b[j] -= L[i, j] * x
+
+
+def _solve_l(tr, runs, nruns, L, b):
+    """b := L^-1 b in place (b (nj,))."""
+    for i in range(tr.ints[0]):
+        s = b[i]
+        for r in range(nruns[i]):
+            for j in range(runs[i, r, 0], runs[i, r, 1] + 1):
+                s -= L[i, j] * b[j]
+        b[i] = s / L[i, i]
+
+
+def full_accelerations(tr, w, runs, nruns, tau, acc, lam):
+    """The constrained joint accelerations at the last ``tree_pass`` and nonlinear effects
+    in ``w.h`` (``nle_joint``), under generalized forces tau (nj,) (N m, N; gravity
+    excluded):
+
+        M a - G^T lambda = tau - h,   G a = -gamma - Kd G v - Kp e,
+
+    by :func:`crba`, :func:`ltl` and the Schur complement of the closure rows. Writes
+    acc (nj,) (rad/s^2, m/s^2) and lam (3 nc,) (the KKT unknown -lambda, N, as
+    ``tree_kernel.reduced_accelerations`` returns it), ``w.Mz`` (L) and ``w.kkt``
+    (scratch). Returns 0, or k > 0 if M (k <= nj) or the Schur matrix is singular."""
+    nj = tr.ints[0]
+    nc3 = 3 * tr.ints[2]
+    kp = tr.floats[0]
+    kd = tr.floats[1]
+    L = w.Mz
+    crba(tr, w, runs, nruns, L)
+    info = ltl(tr, runs, nruns, L)
+    if info != 0:
+        return info
+    K = w.kkt
+    # rows 0..nc3-1: L^-T G^T (one closure row each), row nc3: L^-T (tau - h)
+    for c in range(nc3):
+        for i in range(nj):
+            K[c, i] = w.G[c, i]
+        _solve_lt(tr, runs, nruns, L, K[c, :nj])
+    for i in range(nj):
+        K[nc3, i] = tau[i] - w.h[i]
+    _solve_lt(tr, runs, nruns, L, K[nc3, :nj])
+    # Schur system in rows nc3 + 1 .. 2 nc3, columns 0 .. nc3
+    r0 = nc3 + 1
+    for a in range(nc3):
+        for b in range(a, nc3):
+            s = 0.0
+            for i in range(nj):
+                s += K[a, i] * K[b, i]
+            K[r0 + a, b] = s
+            K[r0 + b, a] = s
+        s = -w.gamma[a] - kd * w.Gv[a] - kp * w.res[a]
+        for i in range(nj):
+            s -= K[a, i] * K[nc3, i]
+        K[r0 + a, nc3] = s
+    Sm = K[r0:r0 + nc3, :nc3 + 1]
+    if _gauss_solve(Sm, nc3) != 0:
+        return nj + 1
+    for i in range(nj):
+        s = K[nc3, i]
+        for a in range(nc3):
+            s += K[a, i] * Sm[a, nc3]
+        acc[i] = s
+    _solve_l(tr, runs, nruns, L, acc)
+    for a in range(nc3):
+        lam[a] = -Sm[a, nc3]
+    return 0
+
+
+def _kkt_identity(tr, w, tau_z, zdd, lam):
+    """Stands for ``reduced_accelerations`` in the signals' compiled copy (the identity
+    basis: tau_z = tau, w.h = nle): :func:`full_accelerations` with the ancestor runs
+    made here."""
+    nj = tr.ints[0]
+    runs = np.empty((nj, nj, 2), dtype=np.int64)
+    nruns = np.empty(nj, dtype=np.int64)
+    ancestor_runs(tr, runs, nruns)
+    return full_accelerations(tr, w, runs, nruns, tau_z, zdd, lam)
+
+
+def _no_mass(tr, w):
+    """Stands for ``mass_reduced`` in the signals' compiled copy: full_accelerations
+    builds M itself."""
+    return w.Mz
+
+
+def full_rhs(fb, ib, hdr, consts, gas_tab, t, y, dy):
+    """dy = f(t, y) of the full plant, y = (q (nj), v (nj), works (9)) (rad, m; rad/s,
+    m/s; J): v, the constrained accelerations, the power of each force (W, the order
+    of ``dynamics.WORK_NAMES``). Returns 0, or the singular pivot (> 0)."""
+    tr, w = _trees(fb, ib, hdr)
+    k_idx = _a1(ib, hdr, _X0)
+    kv = _a1(fb, hdr, _X0 + 1)
+    c_mat = _a2(fb, hdr, _X0 + 2)
+    c_idx = _a1(ib, hdr, _X0 + 3)
+    c_w = _a1(fb, hdr, _X0 + 4)
+    fo = _a1(fb, hdr, _X0 + 5)
+    tau = _a1(fb, hdr, _X0 + 6)
+    acc = _a1(fb, hdr, _X0 + 7)
+    lam = _a1(fb, hdr, _X0 + 8)
+    runs = _a3(ib, hdr, _X0 + 11)
+    nruns = _a1(ib, hdr, _X0 + 12)
+    nj = tr.ints[0]
+    q = y[:nj]
+    v = y[nj:2 * nj]
+    tree_pass(tr, q, v, w)
+    plant_forces(consts, gas_tab, t, q, v, w.jz, w.ang, c_idx, c_w, k_idx, kv, c_mat,
+                 tr.ints[4], fo, tau, dy[2 * nj:2 * nj + N_WORKS])
+    nle_joint(tr, w, w.h)
+    info = full_accelerations(tr, w, runs, nruns, tau, acc, lam)
+    for i in range(nj):
+        dy[i] = v[i]
+        dy[nj + i] = acc[i]
+    return info
+
+
+def _constrained_inverse(tr, w, runs, nruns, A):
+    """A = M^-1 - M^-1 G^T (G M^-1 G^T)^-1 G M^-1 (nj, nj) at the last ``tree_pass``
+    (1/(kg m^2), 1/kg). Returns 0 or the singular pivot."""
+    nj = tr.ints[0]
+    nc3 = 3 * tr.ints[2]
+    L = w.Mz
+    crba(tr, w, runs, nruns, L)
+    info = ltl(tr, runs, nruns, L)
+    if info != 0:
+        return info
+    K = w.kkt
+    # rows 0..nc3-1: Z = L^-T G^T, then W = L^-1 Z = M^-1 G^T; Schur S = Z^T Z
+    for c in range(nc3):
+        for i in range(nj):
+            K[c, i] = w.G[c, i]
+        _solve_lt(tr, runs, nruns, L, K[c, :nj])
+    r0 = nc3
+    for a in range(nc3):
+        for b in range(a, nc3):
+            s = 0.0
+            for i in range(nj):
+                s += K[a, i] * K[b, i]
+            K[r0 + a, b] = s
+            K[r0 + b, a] = s
+    for c in range(nc3):
+        _solve_l(tr, runs, nruns, L, K[c, :nj])
+    # Cholesky of S (symmetric positive definite for independent closure rows)
+    C = K[r0:r0 + nc3, :nc3]
+    for j in range(nc3):
+        d = C[j, j]
+        for k in range(j):
+            d -= C[j, k] * C[j, k]
+        if not d > 0.0:
+            return nj + 1
+        d = math.sqrt(d)
+        C[j, j] = d
+        for i in range(j + 1, nc3):
+            s = C[i, j]
+            for k in range(j):
+                s -= C[i, k] * C[j, k]
+            C[i, j] = s / d
+    u = np.empty(nc3)
+    x = np.empty(nj)
+    for j in range(nj):
+        for i in range(nj):
+            x[i] = 0.0
+        x[j] = 1.0
+        _solve_lt(tr, runs, nruns, L, x)
+        _solve_l(tr, runs, nruns, L, x)
+        # u = S^-1 W[:, j]
+        for a in range(nc3):
+            s = K[a, j]
+            for k in range(a):
+                s -= C[a, k] * u[k]
+            u[a] = s / C[a, a]
+        for a in range(nc3 - 1, -1, -1):
+            s = u[a]
+            for k in range(a + 1, nc3):
+                s -= C[k, a] * u[k]
+            u[a] = s / C[a, a]
+        for i in range(nj):
+            s = x[i]
+            for a in range(nc3):
+                s -= K[a, i] * u[a]
+            A[i, j] = s
+    return 0
+
+
+def full_jac(fb, ib, hdr, y, J):
+    """The modal Jacobian of :func:`full_rhs` at y into J (n, n), n = 2 nj + 9:
+    dq'/dv = I, da/dq = -A K on the compliant joints, da/dv = -A C, zero elsewhere (A
+    the constrained inverse mass, also left in the ``a_inv`` buffer). Returns 0 or the
+    singular pivot."""
+    tr, w = _trees(fb, ib, hdr)
+    k_idx = _a1(ib, hdr, _X0)
+    kv = _a1(fb, hdr, _X0 + 1)
+    c_mat = _a2(fb, hdr, _X0 + 2)
+    A = _a2(fb, hdr, _X0 + 9)
+    vz = _a1(fb, hdr, _X0 + 10)
+    runs = _a3(ib, hdr, _X0 + 11)
+    nruns = _a1(ib, hdr, _X0 + 12)
+    nj = tr.ints[0]
+    n = J.shape[0]
+    tree_pass(tr, y[:nj], vz, w)
+    info = _constrained_inverse(tr, w, runs, nruns, A)
+    for r in range(n):
+        for c in range(n):
+            J[r, c] = 0.0
+    if info != 0:
+        return info
+    for i in range(nj):
+        J[i, nj + i] = 1.0
+    for r in range(nj):
+        row = J[nj + r]
+        for m in range(k_idx.size):
+            row[k_idx[m]] = -A[r, k_idx[m]] * kv[m]
+        for s in range(nj):
+            ars = A[r, s]
+            if ars != 0.0:
+                for c in range(nj):
+                    row[nj + c] -= ars * c_mat[s, c]
+    return 0
+
+
+def full_mass(fb, ib, hdr, q, M):
+    """M(q) (nj, nj) by :func:`crba`, both triangles (for checks)."""
+    tr, w = _trees(fb, ib, hdr)
+    vz = _a1(fb, hdr, _X0 + 10)
+    runs = _a3(ib, hdr, _X0 + 11)
+    nruns = _a1(ib, hdr, _X0 + 12)
+    nj = tr.ints[0]
+    tree_pass(tr, q, vz, w)
+    for i in range(nj):
+        for j in range(nj):
+            M[i, j] = 0.0
+    crba(tr, w, runs, nruns, M)
+    for i in range(nj):
+        j = tr.parent[i]
+        while j >= 0:
+            M[j, i] = M[i, j]
+            j = tr.parent[j]
+
+
+def full_inverse_mass(fb, ib, hdr, q, A):
+    """The constrained inverse mass A(q) (nj, nj) (for checks and the modes); returns 0
+    or the singular pivot."""
+    tr, w = _trees(fb, ib, hdr)
+    vz = _a1(fb, hdr, _X0 + 10)
+    runs = _a3(ib, hdr, _X0 + 11)
+    nruns = _a1(ib, hdr, _X0 + 12)
+    tree_pass(tr, q, vz, w)
+    return _constrained_inverse(tr, w, runs, nruns, A)
+
+
+_FUNCTIONS = (_a1, _a2, _a3, _trees, ancestor_runs, crba, ltl, _solve_lt, _solve_l,
+              full_accelerations, _kkt_identity, _no_mass, full_rhs, _constrained_inverse,
+              full_jac, full_mass, full_inverse_mass)
+_INLINE = ("_a1", "_a2", "_a3", "_trees")
+_COMPILED: dict | None = None
+
+
+def _compile_copy(f, overrides: dict, suffix: str):
+    """``f`` compiled with numba in a copy of its globals where ``overrides`` stand for
+    the names it calls, under a qualified name of its own (numba's disk cache keys
+    on the qualified name: the copy must not load the original's machine code)."""
+    import numba
+
+    scope = dict(f.__globals__)
+    scope.update(overrides)
+    g = types.FunctionType(f.__code__, scope, f.__name__ + suffix, f.__defaults__,
+                           f.__closure__)
+    g.__module__, g.__qualname__, g.__doc__ = f.__module__, f.__qualname__ + suffix, f.__doc__
+    return numba.njit(cache=True, nogil=True)(g)
+
+
+def kernels() -> dict | None:
+    """This module's kernels compiled by numba (with the compiled force kernels), by
+    name, plus ``signals_at``: :func:`crank_slider.reduced_kernel.signals_at` with
+    :func:`full_accelerations` for the reduced KKT solve; None when numba is missing."""
+    global _COMPILED
+    if _COMPILED is None:
+        fks = fk.kernels()
+        if fks is None:
+            return None
+        from . import _jit
+        from . import reduced_kernel as rkm
+
+        out = _jit.compile_functions(_FUNCTIONS, overrides={"plant_forces": fks["plant_forces"]},
+                                     inline=_INLINE)
+        if out is None:  # pragma: no cover - numba imported by force_kernels
+            return None
+        out["signals_at"] = _compile_copy(
+            rkm.signals_at, {"mass_reduced": out["_no_mass"],
+                             "reduced_accelerations": out["_kkt_identity"],
+                             "applied_scalars": fks["applied_scalars"],
+                             "force_powers": fks["force_powers"]}, "_full")
+        _COMPILED = out
+    return _COMPILED
+
+
+def _layout_check(nt, layout, what: str) -> None:
+    names = tuple(name for name, _, _ in layout)
+    if tuple(nt._fields) != names:
+        raise FullKernelUnavailable(f"{what} fields {nt._fields} differ from the layout "
+                                    "full_kernel unpacks (update _TREE_LAYOUT / _WORK_LAYOUT "
+                                    "and _trees)")
+    for (name, kind, ndim), a in zip(layout, nt, strict=True):
+        if a.dtype.kind != kind or a.ndim != ndim:
+            raise FullKernelUnavailable(f"{what}.{name} is {a.dtype}, {a.ndim}-d; full_kernel "
+                                        f"unpacks kind {kind!r}, {ndim}-d")
+
+
+class FullKernel:
+    """One full lumped elastic plant packed for the compiled kernels (made once per plant:
+    :func:`full_kernel`).
+
+    Parameters
+    ----------
+    plant : CrankSlider
+        The full lumped elastic plant (``elastic=True``, ``reduction=None``).
+
+    Attributes
+    ----------
+    nj : int
+        Joints (= nq = nv).
+    ny : int
+        State size 2 nj + 9.
+    tree : TreeArrays
+        The exported model (views of the buffers).
+    work : TreeWork
+        The scratch the last kernel call wrote (views of the buffers: ``work.res`` the
+        closure residual in m of the last state, ``work.Mz`` the factor L).
+
+    Notes
+    -----
+    The buffers are the plant's scratch: one evaluation at a time (as ``plant.data``).
+    """
+
+    def __init__(self, plant: CrankSlider) -> None:
+        if not plant.elastic or plant.basis is not None:
+            raise FullKernelUnavailable("not the full lumped elastic plant")
+        k = kernels()
+        if k is None:
+            raise FullKernelUnavailable("numba is not available")
+        self._k = k
+        tr = export_tree(plant, np.eye(plant.nv))
+        w = new_work(tr)
+        _layout_check(tr, _TREE_LAYOUT, "TreeArrays")
+        _layout_check(w, _WORK_LAYOUT, "TreeWork")
+        nj = int(tr.ints[0])
+        nc3 = 3 * int(tr.ints[2])
+        k_idx, kv, c_mat, c_idx, c_w = plant.force_arrays()
+        runs = np.zeros((nj, nj, 2), dtype=np.int64)
+        nruns = np.zeros(nj, dtype=np.int64)
+        k["ancestor_runs"](tr, runs, nruns)
+        runs = np.ascontiguousarray(runs[:, :max(1, int(nruns.max()))])
+        extras = (k_idx, kv, c_mat, c_idx, c_w, np.zeros(fk.N_OUT), np.zeros(nj), np.zeros(nj),
+                  np.zeros(nc3), np.zeros((nj, nj)), np.zeros(nj), runs, nruns)
+        arrays = list(tr) + list(w) + list(extras)
+        kinds = [k for _, k, _ in _TREE_LAYOUT + _WORK_LAYOUT + _EXTRA_LAYOUT]
+        hdr = np.zeros((len(arrays), 4), dtype=np.int64)
+        sizes = {"f": 0, "i": 0}
+        for r, (a, kind) in enumerate(zip(arrays, kinds, strict=True)):
+            hdr[r, 0] = sizes[kind]
+            hdr[r, 1:1 + a.ndim] = a.shape
+            sizes[kind] += a.size
+        fb = np.zeros(max(sizes["f"], 1))
+        ib = np.zeros(max(sizes["i"], 1), dtype=np.int64)
+        views = []
+        for r, (a, kind) in enumerate(zip(arrays, kinds, strict=True)):
+            buf = fb if kind == "f" else ib
+            o = int(hdr[r, 0])
+            view = buf[o:o + a.size].reshape(a.shape)
+            view[...] = a
+            views.append(view)
+        self.fb, self.ib, self.hdr = fb, ib, hdr
+        self.tree = TreeArrays(*views[:_N_TREE])
+        self.work = TreeWork(*views[_N_TREE:_X0])
+        self._a_inv = views[_X0 + 9]
+        self.nj = nj
+        self.ny = 2 * nj + N_WORKS
+        self.i_piston = int(tr.ints[4])
+        self._rhs = k["full_rhs"]
+        self._jac = k["full_jac"]
+
+    # ------------------------------------------------------------- calls
+    def rhs_into(self, cf: CompiledForcing, t: float, y: np.ndarray, dy: np.ndarray) -> int:
+        """dy = f(t, y) (both (ny,), contiguous float64) under the packed forcing ``cf``;
+        returns 0 or the singular pivot."""
+        return self._rhs(self.fb, self.ib, self.hdr, cf.consts, cf.gas_tab, t, y, dy)
+
+    def rhs(self, cf: CompiledForcing, t: float, y: np.ndarray) -> np.ndarray:
+        """dy/dt (ny,) at (t, y) under the packed forcing ``cf``."""
+        dy = np.empty(self.ny)
+        info = self._rhs(self.fb, self.ib, self.hdr, cf.consts, cf.gas_tab, float(t),
+                         np.ascontiguousarray(y, dtype=float), dy)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"singular mass or closure matrix (pivot {info})")
+        return dy
+
+    def jac(self, y: np.ndarray) -> np.ndarray:
+        """The modal Jacobian (ny, ny) at y (:func:`full_jac`)."""
+        j = np.empty((self.ny, self.ny))
+        info = self._jac(self.fb, self.ib, self.hdr, np.ascontiguousarray(y, dtype=float), j)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"singular mass or closure matrix (pivot {info})")
+        return j
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """M(q) (nj, nj) by the compiled CRBA (kg m^2, kg m, kg)."""
+        m = np.empty((self.nj, self.nj))
+        self._k["full_mass"](self.fb, self.ib, self.hdr, np.ascontiguousarray(q, dtype=float), m)
+        return m
+
+    def constrained_inverse_mass(self, q: np.ndarray) -> np.ndarray:
+        """A(q) (nj, nj) from the LTL factorisation and the closures' Schur complement."""
+        a = np.empty((self.nj, self.nj))
+        info = self._k["full_inverse_mass"](self.fb, self.ib, self.hdr,
+                                            np.ascontiguousarray(q, dtype=float), a)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"singular mass or closure matrix (pivot {info})")
+        return a
+
+    def closure_error(self) -> float:
+        """Largest closure residual (m) at the state of the last kernel call."""
+        return float(np.max(np.abs(self.work.res)))
+
+    def signals(self, cf: CompiledForcing, t: np.ndarray, q: np.ndarray, v: np.ndarray
+                ) -> dict[str, np.ndarray]:
+        """Every signal of ``reduced_kernel.SIGNAL_NAMES`` at the states (q[i], v[i]) and
+        times t[i] (one compiled call for all samples; ``solver_iterations`` is 0: a direct
+        solve)."""
+        from .reduced_kernel import SIGNAL_NAMES
+
+        t = np.ascontiguousarray(t, dtype=float)
+        q = np.ascontiguousarray(np.atleast_2d(q), dtype=float)
+        v = np.ascontiguousarray(np.atleast_2d(v), dtype=float)
+        out = np.zeros((t.size, len(SIGNAL_NAMES)))
+        nj = self.nj
+        nc3 = 3 * int(self.tree.ints[2])
+        bad = self._k["signals_at"](self.tree, self.work, np.zeros(nj), cf.consts, cf.gas_tab,
+                                    np.zeros(fk.N_OUT), np.zeros(nj), np.zeros(nj),
+                                    np.zeros(nc3), t, q, v, out)
+        if bad != 0:
+            raise np.linalg.LinAlgError(f"singular mass or closure matrix at sample {bad - 1}")
+        return {k: out[:, j].copy() for j, k in enumerate(SIGNAL_NAMES)}
+
+
+def full_kernel(plant: CrankSlider) -> FullKernel:
+    """The plant's :class:`FullKernel` (made once per plant; raises
+    :class:`FullKernelUnavailable` with the reason when it cannot be made)."""
+    cache = plant.__dict__.get("_full_kernel")
+    if cache is None:
+        try:
+            cache = (FullKernel(plant), None)
+        except FullKernelUnavailable as exc:
+            cache = (None, exc.reason)
+        plant.__dict__["_full_kernel"] = cache
+    if cache[0] is None:
+        raise FullKernelUnavailable(cache[1])
+    return cache[0]

@@ -1,0 +1,162 @@
+"""The full lumped plant's compiled dynamics (crank_slider.full_kernel) against Pinocchio.
+
+Each compiled quantity is checked against an independent computation of the
+same thing: the mass matrix against Pinocchio's CRBA, the LTL factor by
+rebuilding M, the constrained inverse mass against the dense Schur
+complement of Pinocchio's M and closure Jacobian, the right-hand side and
+the modal Jacobian against PlantODE's Pinocchio path (``constraintDynamics``,
+proximal solver), the signals against simulate's Pinocchio path. States are
+deflected, off-closure and with random rates (seeded); tolerances and their
+reasons are stated at each assertion.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from crank_slider import CrankSlider, EngineParameters
+from crank_slider import _pin as P
+from crank_slider.dynamics import Forcing, PlantODE
+from crank_slider.full_kernel import FullKernelUnavailable, full_kernel
+from crank_slider.gas import WiebeDieselPressure
+
+W = 150.0
+
+
+@pytest.fixture(scope="module")
+def plant():
+    return CrankSlider(EngineParameters.default())
+
+
+def _state(plant, theta, seed, scale=2e-4, project=False):
+    """A deflected state, off the closures unless ``project``, with random rates."""
+    rng = np.random.default_rng(seed)
+    q, v = plant.assemble(theta, W)
+    q[plant.elastic_joint_indices] += rng.normal(scale=scale,
+                                                size=plant.elastic_joint_indices.size)
+    if project:
+        q = plant.project_position(q)
+    v = v + rng.normal(scale=1.0, size=plant.nv)
+    return q, v
+
+
+def _forcing(plant, load=0.0):
+    return Forcing(WiebeDieselPressure.for_engine(plant.params), plant.params.crankcase_pressure,
+                   load, True)
+
+
+def test_mass_matrix_and_ltl_factor_against_pinocchio(plant):
+    # CRBA from world-frame composite inertias against Pinocchio's crba: the
+    # same matrix by another implementation, equal to round-off (1e-12 of
+    # max |M|; measured 8e-16). The LTL factor left in work.Mz rebuilds M on
+    # the tree's sparsity (L[i, j] only for j = i or an ancestor of i): L^T L
+    # = M to 1e-12 of max |M| (round-off of a 52-row factorisation)
+    kern = full_kernel(plant)
+    parent = kern.tree.parent
+    mask = np.eye(plant.nv, dtype=bool)
+    for i in range(plant.nv):
+        j = parent[i]
+        while j >= 0:
+            mask[i, j] = True
+            j = parent[j]
+    for theta, seed in ((0.3, 1), (2.2, 2), (4.9, 3)):
+        q, _ = _state(plant, theta, seed)
+        m_ref = P.mass_matrix(plant.model, plant.data, q)
+        m = kern.mass_matrix(q)
+        assert np.max(np.abs(m - m_ref)) <= 1e-12 * np.max(np.abs(m_ref))
+        kern.constrained_inverse_mass(q)  # factorises M(q) into work.Mz
+        lo = np.where(mask, kern.work.Mz, 0.0)
+        assert np.max(np.abs(lo.T @ lo - m_ref)) <= 1e-12 * np.max(np.abs(m_ref))
+
+
+def test_constrained_inverse_mass_against_dense_schur(plant):
+    # A from the LTL factor and the 6-row Schur complement against
+    # CrankSlider.constrained_inverse_mass (scipy Cholesky of Pinocchio's M,
+    # dense Schur complement): two factorisations of a matrix with
+    # condition ~1e9, so 1e-9 of max |A| (measured 3e-12 to 8e-12)
+    kern = full_kernel(plant)
+    for theta, seed in ((0.0, 4), (1.1, 5), (math.pi, 6)):
+        q, _ = _state(plant, theta, seed, project=True)
+        a_ref = plant.constrained_inverse_mass(q)
+        a = kern.constrained_inverse_mass(q)
+        assert np.max(np.abs(a - a_ref)) <= 1e-9 * np.max(np.abs(a_ref))
+
+
+@pytest.mark.parametrize("load", [0.0, 31.0])
+def test_rhs_against_constraint_dynamics(plant, load):
+    # the compiled right-hand side against PlantODE's Pinocchio path at
+    # off-closure states (the Baumgarte terms active): dq/dt = v exactly;
+    # accelerations within 1e-10 of max |a| (Pinocchio's proximal solver
+    # stops at accuracy 1e-12 with mu = 1e-9: measured 6e-12 to 1.7e-11);
+    # the powers within 1e-12 of their size (the same force kernels on the
+    # same station kinematics, measured 0)
+    ode_k = PlantODE(plant, _forcing(plant, load))
+    ode_p = PlantODE(plant, _forcing(plant, load), use_full_kernel=False)
+    assert ode_k.full_kernel is not None and ode_k.full_kernel_reason is None
+    assert ode_p.full_kernel is None
+    nq, nv = plant.nq, plant.nv
+    for theta, seed in ((0.3, 7), (2.0, 8), (4.0, 9), (11.0, 10)):
+        q, v = _state(plant, theta, seed)
+        y = np.concatenate([q, v, np.zeros(ode_k.nw)])
+        dk, dp = ode_k(0.01, y), ode_p(0.01, y)
+        assert np.array_equal(dk[:nq], v)
+        a_k, a_p = dk[nq:nq + nv], dp[nq:nq + nv]
+        assert np.max(np.abs(a_k - a_p)) <= 1e-10 * np.max(np.abs(a_p))
+        assert np.max(np.abs(dk[nq + nv:] - dp[nq + nv:])) <= 1e-12 * max(
+            1.0, np.max(np.abs(dp[nq + nv:])))
+        # the closure residual the step projection reads is the state's own
+        assert ode_k.full_kernel.closure_error() == pytest.approx(
+            np.max(np.abs(plant.closure_residual(q))), rel=1e-9)
+
+
+def test_modal_jacobian_against_pinocchio_path(plant):
+    # the compiled modal Jacobian (exact A) against PlantODE.jac's Pinocchio
+    # KKT inverse, which carries its regularisation mu = 1e-9 (2.9e-11 of max
+    # |A|, test_fullspeed): 1e-9 of the Jacobian's largest entry (measured 5e-11)
+    ode_k = PlantODE(plant, _forcing(plant))
+    ode_p = PlantODE(plant, _forcing(plant), use_full_kernel=False)
+    for theta, seed in ((0.7, 11), (3.5, 12)):
+        q, v = _state(plant, theta, seed, project=True)
+        y = np.concatenate([q, v, np.zeros(ode_k.nw)])
+        jk, jp = ode_k.jac(0.0, y), ode_p.jac(0.0, y)
+        assert jk.shape == jp.shape == (ode_k.n, ode_k.n)
+        assert np.max(np.abs(jk - jp)) <= 1e-9 * np.max(np.abs(jp))
+
+
+def test_signals_against_the_pinocchio_path(plant):
+    # every signal of the compiled one-call path against simulate's
+    # per-sample Pinocchio path on a short run's own samples: within 1e-9 of
+    # max(1, the signal's size) (the accelerations differ by the proximal
+    # solver's accuracy, ~1e-11 relative; measured below 1.6e-9 absolute on
+    # y3_ddot, whose scale is ~1e2 rad/s^2). solver_iterations is the
+    # proximal solver's count on the Pinocchio path and 0 on the kernel's
+    # (a direct solve): left out on purpose
+    from crank_slider.simulate import _resolve_gas, _signals, simulate
+
+    r = simulate(plant, (0.0, math.radians(30.0) / W), theta_dot0=W, load=20.0)
+    assert r.success
+    gas = _resolve_gas(plant, "default")
+    args = (plant, r.t, r.q, r.v, gas, plant.params.crankcase_pressure, None, 20.0, True)
+    ref = _signals(*args, kernel=False)
+    fast = _signals(*args)
+    assert set(fast) == set(ref)
+    assert np.all(fast["solver_iterations"] == 0)
+    for k, val in ref.items():
+        if k == "solver_iterations":
+            continue
+        scale = max(1.0, float(np.max(np.abs(val))))
+        assert np.max(np.abs(fast[k] - val)) <= 1e-9 * scale, k
+
+
+def test_python_forcing_keeps_the_pinocchio_path(plant):
+    # a user's gas callable does not compile: PlantODE says why and runs
+    # Pinocchio's path (no kernel); the reduced and rigid plants never get one
+    ode = PlantODE(plant, Forcing(lambda th: 1e5, 0.0, 0.0, True))
+    assert ode.full_kernel is None and "callable" in ode.full_kernel_reason
+    rigid = CrankSlider(EngineParameters.default(), elastic=False)
+    assert PlantODE(rigid, Forcing(None, 0.0, 0.0, False)).full_kernel is None
+    with pytest.raises(FullKernelUnavailable, match="full lumped elastic"):
+        full_kernel(rigid)
