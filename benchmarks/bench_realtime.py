@@ -28,6 +28,7 @@ Usage: ``python benchmarks/bench_realtime.py [--repeats 3] [--skip-old]
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -242,36 +243,101 @@ def main(repeats: int, skip_old: bool, log=print, anatomy_only: bool = False) ->
 
 
 # ------------------------------------------------------------- full lumped plant
+@contextlib.contextmanager
+def _without_full_kernel():
+    """PlantODE and the signals on Pinocchio's path (constraintDynamics per right-hand
+    side and per sample), as before crank_slider.full_kernel: the baseline, same process."""
+    import crank_slider.full_kernel as fkm
+
+    real = fkm.full_kernel
+
+    def unavailable(plant):
+        raise fkm.FullKernelUnavailable("disabled for the baseline")
+
+    fkm.full_kernel = unavailable
+    try:
+        yield
+    finally:
+        fkm.full_kernel = real
+
+
+def _split_run(plant) -> dict:
+    """One default run with the time inside the right-hand sides, the Jacobians and the
+    signals summed (perf_counter and process_time around each call); the rest is
+    scipy's Radau (its Python, LU and solves) and simulate's own Python."""
+    import importlib
+
+    from crank_slider.dynamics import PlantODE
+
+    sim_mod = importlib.import_module("crank_slider.simulate")  # the module, not the function
+
+    spent = {"rhs": [0.0, 0.0], "jac": [0.0, 0.0], "signals": [0.0, 0.0]}
+    originals = (PlantODE.__call__, PlantODE.jac, sim_mod._signals)
+
+    def timed(fn, key):
+        def wrapper(*a, **k):
+            w0, c0 = time.perf_counter(), time.process_time()
+            try:
+                return fn(*a, **k)
+            finally:
+                spent[key][0] += time.perf_counter() - w0
+                spent[key][1] += time.process_time() - c0
+        return wrapper
+
+    PlantODE.__call__ = timed(originals[0], "rhs")
+    PlantODE.jac = timed(originals[1], "jac")
+    sim_mod._signals = timed(originals[2], "signals")
+    try:
+        row = _run(plant, 1)
+    finally:
+        PlantODE.__call__, PlantODE.jac, sim_mod._signals = originals
+    out = {"wall_s": row["wall_best_s"], "cpu_s": row["cpu_of_best_s"], "nfev": row["nfev"],
+           "njev": row["njev"], "nlu": row["nlu"]}
+    for key, (w, c) in spent.items():
+        out[f"{key}_wall_s"], out[f"{key}_cpu_s"] = w, c
+    out["radau_and_simulate_python_wall_s"] = row["wall_best_s"] - sum(w for w, _ in
+                                                                       spent.values())
+    out["radau_and_simulate_python_cpu_s"] = row["cpu_of_best_s"] - sum(c for _, c in
+                                                                        spent.values())
+    out["radau_share_cpu"] = out["radau_and_simulate_python_cpu_s"] / row["cpu_of_best_s"]
+    return out
+
+
 def full_plant(repeats: int = 3, log=print) -> dict:
     """The full lumped plant's default at 1432 rpm (issue 12's target case) and what
     each of its speed-ups buys, as ratios measured in this process.
 
     - ``default``: ``simulate(plant, (0, T), theta_dot0=150)``, best of
-      ``repeats`` (wall and CPU real-time factors, counts).
-    - ``integrator before``: the same run with scipy's Radau as it ships
-      (``lapack=False``), no step carried across chunks, no step projection,
-      15-degree chunks (the integrator settings before this branch; the
-      right-hand side and signals code are today's in both).
-    - ``rhs``: one right-hand side at a mid-cycle state with the compiled
-      station chain (today) and with the Pinocchio station pass (before).
-    - ``jacobian``: the modal Jacobian with A from Pinocchio's KKT
-      factorisation (today) and from the dense Schur complement (before).
-    - ``signals``: ``evaluate_signals`` on the run's own samples, per sample.
+      ``repeats`` (wall and CPU real-time factors, counts): the compiled
+      right-hand side, Jacobian and signals of :mod:`crank_slider.full_kernel`.
+    - ``pinocchio path``: the same run with the kernel disabled (Pinocchio's
+      ``constraintDynamics`` per right-hand side and per sample, the KKT
+      inverse for the Jacobian): the code before full_kernel.
+    - ``integrator before``: the default with scipy's Radau as it ships
+      (``lapack=False``), no step carried across chunks, 15-degree chunks.
+    - ``split``: one default run with the time inside the right-hand sides,
+      Jacobians and signals summed; the rest is Radau's and simulate's Python.
+    - ``rhs``, ``jacobian``, ``signals``: one call at a mid-cycle state (per
+      sample for the signals), kernel against Pinocchio's path (wall, CPU us).
     """
     import numpy as np
     from threadpoolctl import threadpool_limits
 
     from crank_slider.dynamics import Forcing, PlantODE
     from crank_slider.gas import WiebeDieselPressure
-    from crank_slider.simulate import evaluate_signals
+    from crank_slider.simulate import _resolve_gas, _signals
 
     plant = CrankSlider(EngineParameters(), elastic=True)
     simulate(plant, (0.0, 1e-4), theta_dot0=W)  # warm: gas trace, numba kernels
+    with _without_full_kernel():
+        simulate(plant, (0.0, 1e-4), theta_dot0=W)
     out = {"machine": machine_info(), "T_s": T, "theta_dot0": W}
     before = SolveIvp("Radau", carry_step=False, lapack=False)
-    rows = {"default": [], "integrator before": []}
-    for _ in range(repeats):  # interleaved: both see the same machine load
+    rows = {"default": [], "pinocchio path": [], "integrator before": []}
+    for _ in range(repeats):  # interleaved: all see the same machine load
         rows["default"].append(_run(plant, 1))
+        with _without_full_kernel():
+            rows["pinocchio path"].append(_run(plant, 1))
         rows["integrator before"].append(_run(plant, 1, method=before, project_every_deg=15.0))
     for key, rs in rows.items():
         best = min(rs, key=lambda r: r["wall_best_s"])
@@ -279,41 +345,51 @@ def full_plant(repeats: int = 3, log=print) -> dict:
                     cpus=[r["cpu_of_best_s"] for r in rs],
                     real_time_factor_cpu=T / min(r["cpu_of_best_s"] for r in rs))
         out[key] = best
-        log(f"full plant, {key}: wall {best['wall_best_s']:.2f} s (cpu {best['cpu_of_best_s']:.2f}"
-            f" s), real-time factor {best['real_time_factor']:.4f} (cpu-based "
-            f"{best['real_time_factor_cpu']:.4f}), nfev {best['nfev']}, njev {best['njev']}, "
-            f"nlu {best['nlu']}, residual {best['max_constraint_residual_m']:.2e} m, "
-            f"load {best['loadavg']}")
+        log(f"full plant, {key}: wall {best['wall_best_s']:.3f} s (cpu "
+            f"{best['cpu_of_best_s']:.3f} s), real-time factor {best['real_time_factor']:.4f} "
+            f"(cpu-based {best['real_time_factor_cpu']:.4f}), nfev {best['nfev']}, njev "
+            f"{best['njev']}, nlu {best['nlu']}, residual "
+            f"{best['max_constraint_residual_m']:.2e} m, load {best['loadavg']}")
+    out["speed-up of full_kernel (cpu)"] = (min(out["pinocchio path"]["cpus"])
+                                            / min(out["default"]["cpus"]))
     out["speed-up of the integrator settings (cpu)"] = (
         min(out["integrator before"]["cpus"]) / min(out["default"]["cpus"]))
+    out["split"] = sp = _split_run(plant)
+    log(f"split of one default run (cpu s): total {sp['cpu_s']:.3f}, rhs {sp['rhs_cpu_s']:.3f} "
+        f"({sp['nfev']}), jac {sp['jac_cpu_s']:.3f} ({sp['njev']}), signals "
+        f"{sp['signals_cpu_s']:.3f}, Radau + simulate Python "
+        f"{sp['radau_and_simulate_python_cpu_s']:.3f} ({100 * sp['radau_share_cpu']:.0f} %)")
     res = simulate(plant, (0.0, T), theta_dot0=W)
-    ode = PlantODE(plant, Forcing(WiebeDieselPressure.for_engine(plant.params),
-                                  plant.params.crankcase_pressure, 0.0, True))
+    forcing = Forcing(WiebeDieselPressure.for_engine(plant.params),
+                      plant.params.crankcase_pressure, 0.0, True)
+    ode = PlantODE(plant, forcing)
+    ode_pin = PlantODE(plant, forcing, use_full_kernel=False)
     i = res.t.size // 2
     y = np.concatenate([res.q[i], res.v[i], np.zeros(ode.nw)])
+    gas = _resolve_gas(plant, "default")
+    sig_args = (plant, res.t, res.q, res.v, gas, plant.params.crankcase_pressure, None, 0.0,
+                True)
     with threadpool_limits(limits=1, user_api="blas"):
-        rhs_now = _best_us(lambda: ode(0.0, y), 300)
-        ode._fill_data = True  # the Pinocchio station pass, as before
-        rhs_pin = _best_us(lambda: ode(0.0, y), 300)
-        ode._fill_data = False
-        q = y[:plant.nq]
-        jac_now = _best_us(lambda: plant._kkt_inverse_mass(q), 30)
-        jac_schur = _best_us(lambda: plant.constrained_inverse_mass(q), 30)
-        sig = []
-        for _ in range(repeats):
-            c = time.process_time()
-            evaluate_signals(plant, res.t, res.q, res.v)
-            sig.append((time.process_time() - c) / res.t.size * 1e6)
-    out["rhs_us"] = {"compiled chain": rhs_now, "pinocchio stations": rhs_pin,
-                     "ratio": rhs_pin[1] / rhs_now[1]}
-    out["jacobian_A_us"] = {"kkt factorisation": jac_now, "schur complement": jac_schur,
-                            "ratio": jac_schur[1] / jac_now[1]}
-    out["signals_cpu_us_per_sample"] = min(sig)
-    out["signals_samples"] = int(res.t.size)
-    log(f"rhs (wall, cpu us): chain {rhs_now}, pinocchio stations {rhs_pin} "
-        f"(cpu ratio {out['rhs_us']['ratio']:.2f}); A: kkt {jac_now}, schur {jac_schur} "
-        f"(cpu ratio {out['jacobian_A_us']['ratio']:.2f}); signals {min(sig):.0f} us cpu "
-        f"x {res.t.size} samples")
+        rhs_now = _best_us(lambda: ode(0.0, y), 1000, 5)
+        rhs_pin = _best_us(lambda: ode_pin(0.0, y), 300)
+        jac_now = _best_us(lambda: ode.jac(0.0, y), 30)
+        jac_pin = _best_us(lambda: ode_pin.jac(0.0, y), 30)
+        n = res.t.size
+        sig_now = _best_us(lambda: _signals(*sig_args), 1, repeats)
+        sig_pin = _best_us(lambda: _signals(*sig_args, kernel=False), 1, repeats)
+    out["rhs_us"] = {"full_kernel": rhs_now, "pinocchio path": rhs_pin,
+                     "ratio (cpu)": rhs_pin[1] / rhs_now[1]}
+    out["jacobian_us"] = {"full_kernel": jac_now, "pinocchio kkt inverse": jac_pin,
+                          "ratio (cpu)": jac_pin[1] / jac_now[1]}
+    out["signals_us_per_sample"] = {"full_kernel": [x / n for x in sig_now],
+                                    "pinocchio path": [x / n for x in sig_pin],
+                                    "ratio (cpu)": sig_pin[1] / sig_now[1]}
+    out["signals_samples"] = int(n)
+    log(f"one call (wall, cpu us): rhs {rhs_now[0]:.1f}, {rhs_now[1]:.1f} against "
+        f"{rhs_pin[0]:.1f}, {rhs_pin[1]:.1f} (cpu ratio {out['rhs_us']['ratio (cpu)']:.2f}); "
+        f"jac {jac_now[0]:.0f}, {jac_now[1]:.0f} against {jac_pin[0]:.0f}, {jac_pin[1]:.0f}; "
+        f"signals per sample {sig_now[0] / n:.1f}, {sig_now[1] / n:.1f} against "
+        f"{sig_pin[0] / n:.1f}, {sig_pin[1] / n:.1f} ({n} samples)")
     return out
 
 

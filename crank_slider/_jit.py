@@ -20,7 +20,8 @@ __all__ = ["compile_functions"]
 
 
 def compile_functions(functions: Iterable[Callable], *, overrides: dict[str, Any] | None = None,
-                      inline: Iterable[str] = ()) -> dict[str, Any] | None:
+                      inline: Iterable[str] = (),
+                      options: dict[str, Any] | None = None) -> dict[str, Any] | None:
     """Compile `functions` with numba so that they call each other compiled.
 
     Parameters
@@ -33,6 +34,9 @@ def compile_functions(functions: Iterable[Callable], *, overrides: dict[str, Any
         numba-callable objects (compiled functions, math functions, modules).
     inline : iterable of str
         Names compiled with ``inline="always"`` (small helpers).
+    options : dict, optional
+        More ``numba.njit`` options for every function (e.g. ``fastmath``,
+        ``error_model``).
 
     Returns
     -------
@@ -56,7 +60,9 @@ def compile_functions(functions: Iterable[Callable], *, overrides: dict[str, Any
         scope = dict(f.__globals__)
         g = types.FunctionType(f.__code__, scope, f.__name__, f.__defaults__, f.__closure__)
         g.__module__, g.__qualname__, g.__doc__ = f.__module__, f.__qualname__, f.__doc__
-        opts = {"inline": "always"} if f.__name__ in inline else {}
+        opts = dict(options or {})
+        if f.__name__ in inline:
+            opts["inline"] = "always"
         compiled[f.__name__] = numba.njit(cache=True, nogil=True, **opts)(g)
         scopes.append(scope)
     # numba resolves globals when it first compiles, so filling the scopes now

@@ -288,36 +288,41 @@ def ltl(tr, runs, nruns, L):
                 L[k, i] *= inv
         # L[i, j] -= L[k, i] L[k, j] for i an ancestor of k and j = i or an ancestor of i:
         # for i in run r, j in s_r..i and the later runs
+        lk = L[k]
         for r in range(nr):
             s_r = runs[k, r, 0]
             for i in range(s_r, runs[k, r, 1] + 1):
-                lki = L[k, i]
+                li = L[i]
+                lki = lk[i]
                 for j in range(s_r, i + 1):
-                    L[i, j] -= lki * L[k, j]
+                    li[j] -= lki * lk[j]
                 for rr in range(r + 1, nr):
                     for j in range(runs[k, rr, 0], runs[k, rr, 1] + 1):
-                        L[i, j] -= lki * L[k, j]
+                        li[j] -= lki * lk[j]
     return 0
 
 
 def _solve_lt(tr, runs, nruns, L, b):
     """b := L^-T b in place (b (nj,))."""
     for i in range(tr.ints[0] - 1, -1, -1):
-        x = b[i] / L[i, i]
+        li = L[i]
+        x = b[i] / li[i]
         b[i] = x
-        for r in range(nruns[i]):
-            for j in range(runs[i, r, 0], runs[i, r, 1] + 1):
-                b[j] -= L[i, j] * x
+        if x != 0.0:  # a closure row's support: the ancestors of its two frames
+            for r in range(nruns[i]):
+                for j in range(runs[i, r, 0], runs[i, r, 1] + 1):
+                    b[j] -= li[j] * x
 
 
 def _solve_l(tr, runs, nruns, L, b):
     """b := L^-1 b in place (b (nj,))."""
     for i in range(tr.ints[0]):
+        li = L[i]
         s = b[i]
         for r in range(nruns[i]):
             for j in range(runs[i, r, 0], runs[i, r, 1] + 1):
-                s -= L[i, j] * b[j]
-        b[i] = s / L[i, i]
+                s -= li[j] * b[j]
+        b[i] = s / li[i]
 
 
 def full_accelerations(tr, w, runs, nruns, tau, acc, lam):
@@ -515,15 +520,13 @@ def full_jac(fb, ib, hdr, y, J):
         return info
     for i in range(nj):
         J[i, nj + i] = 1.0
+    ac = A @ c_mat  # BLAS (numba's np.dot): 52^3 multiply-adds
     for r in range(nj):
         row = J[nj + r]
         for m in range(k_idx.size):
             row[k_idx[m]] = -A[r, k_idx[m]] * kv[m]
-        for s in range(nj):
-            ars = A[r, s]
-            if ars != 0.0:
-                for c in range(nj):
-                    row[nj + c] -= ars * c_mat[s, c]
+        for c in range(nj):
+            row[nj + c] = -ac[r, c]
     return 0
 
 
@@ -590,8 +593,12 @@ def kernels() -> dict | None:
         from . import _jit
         from . import reduced_kernel as rkm
 
+        # fast-math without the no-NaN / no-Inf assumptions (a non-finite state stays
+        # detectable), no division-by-zero checks: tree_kernel's options
         out = _jit.compile_functions(_FUNCTIONS, overrides={"plant_forces": fks["plant_forces"]},
-                                     inline=_INLINE)
+                                     inline=_INLINE,
+                                     options={"fastmath": {"nsz", "arcp", "contract", "reassoc"},
+                                              "error_model": "numpy"})
         if out is None:  # pragma: no cover - numba imported by force_kernels
             return None
         out["signals_at"] = _compile_copy(

@@ -723,7 +723,15 @@ class CrankSlider:
         with 15-degree chunks. The full plant's Radau runs through LAPACK
         directly, carries its step across chunks and projects after steps
         that drift (``SolveIvp``, :attr:`default_projection_deg`,
-        :attr:`default_step_projection_tol`). A reduced plant
+        :attr:`default_step_projection_tol`); where the forcing compiles
+        (``force_kernels.compile_forcing``: the built-in gas tables, constant,
+        dynamometer and step loads) its right-hand side, modal Jacobian and
+        output signals are one compiled call each
+        (:mod:`crank_slider.full_kernel`: CRBA, tree-sparse LTL factorisation
+        and the closures' 6-row Schur solve; ``PlantODE.full_kernel``), else
+        Pinocchio's ``constraintDynamics``. scipy's Radau itself (its Python,
+        LU factorisations and solves) is then about half of a run's time
+        (``benchmarks/bench_realtime.py --full-only``). A reduced plant
         (``reduction="modal"``) is not stiff: fixed-step RK4 compiled
         (:class:`~crank_slider.integrators.CompiledRK4`: the steps and the output
         signals in numba where the forcing compiles, else
