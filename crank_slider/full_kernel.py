@@ -430,7 +430,8 @@ def full_rhs(fb, ib, hdr, consts, gas_tab, t, y, dy):
 
 def _constrained_inverse(tr, w, runs, nruns, A):
     """A = M^-1 - M^-1 G^T (G M^-1 G^T)^-1 G M^-1 (nj, nj) at the last ``tree_pass``
-    (1/(kg m^2), 1/kg). Returns 0 or the singular pivot."""
+    (1/(kg m^2), 1/kg): M^-1 = L^-1 L^-T from the LTL factor, the rest dense through
+    LAPACK / BLAS (numba's np.linalg and @). Returns 0 or the singular pivot."""
     nj = tr.ints[0]
     nc3 = 3 * tr.ints[2]
     L = w.Mz
@@ -438,61 +439,19 @@ def _constrained_inverse(tr, w, runs, nruns, A):
     info = ltl(tr, runs, nruns, L)
     if info != 0:
         return info
-    K = w.kkt
-    # rows 0..nc3-1: Z = L^-T G^T, then W = L^-1 Z = M^-1 G^T; Schur S = Z^T Z
-    for c in range(nc3):
-        for i in range(nj):
-            K[c, i] = w.G[c, i]
-        _solve_lt(tr, runs, nruns, L, K[c, :nj])
-    r0 = nc3
-    for a in range(nc3):
-        for b in range(a, nc3):
-            s = 0.0
-            for i in range(nj):
-                s += K[a, i] * K[b, i]
-            K[r0 + a, b] = s
-            K[r0 + b, a] = s
-    for c in range(nc3):
-        _solve_l(tr, runs, nruns, L, K[c, :nj])
-    # Cholesky of S (symmetric positive definite for independent closure rows)
-    C = K[r0:r0 + nc3, :nc3]
-    for j in range(nc3):
-        d = C[j, j]
-        for k in range(j):
-            d -= C[j, k] * C[j, k]
-        if not d > 0.0:
-            return nj + 1
-        d = math.sqrt(d)
-        C[j, j] = d
-        for i in range(j + 1, nc3):
-            s = C[i, j]
-            for k in range(j):
-                s -= C[i, k] * C[j, k]
-            C[i, j] = s / d
-    u = np.empty(nc3)
-    x = np.empty(nj)
-    for j in range(nj):
-        for i in range(nj):
-            x[i] = 0.0
-        x[j] = 1.0
-        _solve_lt(tr, runs, nruns, L, x)
-        _solve_l(tr, runs, nruns, L, x)
-        # u = S^-1 W[:, j]
-        for a in range(nc3):
-            s = K[a, j]
-            for k in range(a):
-                s -= C[a, k] * u[k]
-            u[a] = s / C[a, a]
-        for a in range(nc3 - 1, -1, -1):
-            s = u[a]
-            for k in range(a + 1, nc3):
-                s -= C[k, a] * u[k]
-            u[a] = s / C[a, a]
-        for i in range(nj):
-            s = x[i]
-            for a in range(nc3):
-                s -= K[a, i] * u[a]
-            A[i, j] = s
+    ld = np.zeros((nj, nj))
+    for i in range(nj):
+        ld[i, i] = L[i, i]
+        for r in range(nruns[i]):
+            for j in range(runs[i, r, 0], runs[i, r, 1] + 1):
+                ld[i, j] = L[i, j]
+    linv = np.linalg.inv(ld)
+    minv = linv @ linv.T
+    g = np.ascontiguousarray(w.G[:nc3, :nj])
+    wg = g @ minv           # (G M^-1), nc3 x nj
+    sm = wg @ g.T           # G M^-1 G^T
+    x = np.linalg.solve(sm, wg)
+    A[:, :] = minv - wg.T @ x
     return 0
 
 
