@@ -272,6 +272,48 @@ def _event_hit(ev, g_old: float, g_new: float, dense, t_lo: float, t_hi: float, 
     return stop_at
 
 
+#: how many extra right-hand sides an aligned chunk may cost per output sample it puts on a
+#: step end (a sample's signals computed apart cost about one right-hand side and a fifth)
+ALIGN_RHS_PER_SAMPLE = 1.2
+
+
+def _rk4_step_count(step: float, t_a: float, t_b: float, times=None) -> int:
+    """Steps of a fixed-step RK4 chunk (t_a, t_b): ``ceil((t_b - t_a) / step)``, or, given
+    the run's output times, the smallest larger count whose step ends fall on every
+    output time in (t_a, t_b] (to 1e-9 of a step), if it costs at most
+    :data:`ALIGN_RHS_PER_SAMPLE` right-hand sides per such sample more (4 a step): then
+    the loop's own step-end evaluations give the samples' signals."""
+    span = t_b - t_a
+    n0 = max(1, int(np.ceil(span / step - 1e-9)))
+    if times is None:
+        return n0
+    lo, hi = np.searchsorted(times, [t_a, t_b], side="right")
+    inside = np.asarray(times[lo:hi], dtype=float) - t_a
+    if inside.size == 0:
+        return n0
+    n_max = n0 + int(ALIGN_RHS_PER_SAMPLE * inside.size / 4.0)
+    frac = inside / span
+    for n in range(n0, n_max + 1):
+        x = frac * n
+        if np.all(np.abs(x - np.rint(x)) <= 1e-9):
+            return n
+    return n0
+
+
+def _step_end_indices(t_a: float, t_b: float, n: int, times) -> np.ndarray:
+    """Indices (0..n) of the step ends of (t_a, t_b) in n steps that are output times
+    (to 1e-9 of a step), ascending and unique."""
+    if times is None:
+        return np.zeros(0, dtype=np.int64)
+    tol = 1e-9 * (t_b - t_a) / n
+    lo = np.searchsorted(times, t_a - tol, side="left")
+    hi = np.searchsorted(times, t_b + tol, side="right")
+    x = (np.asarray(times[lo:hi], dtype=float) - t_a) / (t_b - t_a) * n
+    j = np.rint(x)
+    ok = (np.abs(x - j) <= 1e-9) & (j >= 0) & (j <= n)
+    return np.unique(j[ok].astype(np.int64))
+
+
 class FixedStepRK4:
     """Classical 4th-order Runge-Kutta at a fixed step: the explicit scheme of the reduced plant.
 
@@ -290,21 +332,33 @@ class FixedStepRK4:
         Step in s, > 0. RK4 is stable for undamped modes up to
         omega * step = 2.83; :attr:`CrankSlider.default_integrator` picks it
         from the reduced plant's highest coupled mode.
+    align_outputs : bool
+        Shorten the step of a chunk (by at most :data:`ALIGN_RHS_PER_SAMPLE`
+        right-hand sides per sample) so that its step ends fall on the run's
+        output times (``ode.output_times``, which ``simulate`` sets), as
+        :class:`CompiledRK4` does by default; default False (the same steps
+        with any output grid).
     """
 
     name = "RK4"
 
-    def __init__(self, step: float) -> None:
+    def __init__(self, step: float, *, align_outputs: bool = False) -> None:
         if not (isinstance(step, (int, float)) and np.isfinite(step) and 0 < step < 1e-2):
             raise ValueError(f"step must be a time step in s in (0, 0.01), got {step!r}")
         self.step = float(step)
+        self.align_outputs = bool(align_outputs)
 
     def __repr__(self) -> str:
-        return f"FixedStepRK4(step={self.step:.4g})"
+        extra = ", align_outputs=True" if self.align_outputs else ""
+        return f"FixedStepRK4(step={self.step:.4g}{extra})"
+
+    def _steps(self, ode, t_a: float, t_b: float) -> int:
+        times = getattr(ode, "output_times", None) if self.align_outputs else None
+        return _rk4_step_count(self.step, t_a, t_b, times)
 
     def integrate(self, ode, t_span, y0, *, rtol=None, atol=None, events=()) -> Segment:
         t_a, t_b = float(t_span[0]), float(t_span[1])
-        n = max(1, int(np.ceil((t_b - t_a) / self.step - 1e-9)))
+        n = self._steps(ode, t_a, t_b)
         h = (t_b - t_a) / n
         ts = [t_a]
         ys = [np.array(y0, dtype=float)]
@@ -370,21 +424,33 @@ class CompiledRK4:
     event is called at every step end (Python, slower); zeros are located by
     Brent's method on the dense output, as in :class:`FixedStepRK4`.
 
+    Output signals: with ``align_outputs`` (the default) each chunk's step
+    is shortened where that puts its step ends on the run's output times
+    (``ode.output_times``, set by ``simulate``; see :class:`FixedStepRK4`),
+    and the loop writes those samples' signals from the right-hand side it
+    evaluates at each step end anyway (``ode.output_signals``);
+    :meth:`signals` then recomputes only the samples that are not step ends
+    of the run (an event's state, a grid the steps cannot meet).
+
     Parameters
     ----------
     step : float
-        Step in s, in (0, 0.01).
+        Step in s, in (0, 0.01): the longest step.
+    align_outputs : bool
+        Put the step ends on the output times where it pays (default True).
     """
 
     name = "RK4"
 
-    def __init__(self, step: float) -> None:
-        self._python = FixedStepRK4(step)
+    def __init__(self, step: float, *, align_outputs: bool = True) -> None:
+        self._python = FixedStepRK4(step, align_outputs=align_outputs)
         self.step = self._python.step
+        self.align_outputs = self._python.align_outputs
         self.fallback_reason: str | None = None
 
     def __repr__(self) -> str:
-        return f"CompiledRK4(step={self.step:.4g})"
+        extra = "" if self.align_outputs else ", align_outputs=False"
+        return f"CompiledRK4(step={self.step:.4g}{extra})"
 
     def kernel(self, ode):
         """The :class:`~crank_slider.reduced_kernel.ReducedKernel` of ``ode`` (made once per
@@ -422,11 +488,54 @@ class CompiledRK4:
         return out
 
     def signals(self, ode, t, q, v) -> dict | None:
-        """Every output signal at the samples, compiled; None where :meth:`kernel` is None."""
+        """Every output signal at the samples, compiled; None where :meth:`kernel` is None.
+
+        Samples that are step ends of this run's compiled chunks (the same time,
+        and the same positions and velocities to 1e-12 of their size) take the row
+        the loop wrote there; the others are computed now
+        (:meth:`ReducedKernel.signal_array`)."""
+        from .reduced_kernel import SIGNAL_NAMES
+
         rk = self.kernel(ode)
         if rk is None or t.size == 0:
             return None
-        return rk.signals(t, q, v)
+        t = np.asarray(t, dtype=float)
+        out = np.empty((t.size, len(SIGNAL_NAMES)))
+        done = np.zeros(t.size, dtype=bool)
+        rows = ode.__dict__.pop("_rk4_signal_rows", None)
+        if rows:
+            tr_ = np.concatenate([r[0] for r in rows])
+            yr = np.concatenate([r[1] for r in rows])
+            sr = np.concatenate([r[2] for r in rows])
+            order = np.argsort(tr_, kind="stable")
+            tr_, yr, sr = tr_[order], yr[order], sr[order]
+            nq = q.shape[1]
+            tol_t = 1e-9 * self.step
+            lo = np.searchsorted(tr_, t - tol_t, side="left")
+            hi = np.searchsorted(tr_, t + tol_t, side="right")
+            # a chunk boundary's time has two rows (the chunk's end, the next chunk's
+            # projected start): the sample takes the one with its state (the dense output
+            # at a step end: the same to rounding), within 1e-12 of the state's size
+            i = np.flatnonzero(hi > lo)
+            qs = 1e-12 * np.maximum(1.0, np.max(np.abs(q[i]), axis=1))
+            vs = 1e-12 * np.maximum(1.0, np.max(np.abs(v[i]), axis=1))
+            best = np.full(i.size, np.inf)
+            pick = lo[i].copy()
+            for off in range(int(np.max(hi[i] - lo[i], initial=0))):
+                j = np.minimum(lo[i] + off, hi[i] - 1)
+                err = np.maximum(np.max(np.abs(yr[j, :nq] - q[i]), axis=1) / qs,
+                                 np.max(np.abs(yr[j, nq:2 * nq] - v[i]), axis=1) / vs)
+                better = (lo[i] + off < hi[i]) & (err < best)
+                best[better] = err[better]
+                pick[better] = j[better]
+            ok = best <= 1.0
+            out[i[ok]] = sr[pick[ok]]
+            done[i[ok]] = True
+        rest = np.flatnonzero(~done)
+        if rest.size:
+            out[rest] = rk.signal_array(t[rest], q[rest], v[rest])
+        ode.__dict__["_rk4_signals_from_steps"] = int(done.sum())
+        return {k: out[:, j].copy() for j, k in enumerate(SIGNAL_NAMES)}
 
     def integrate(self, ode, t_span, y0, *, rtol=None, atol=None, events=()) -> Segment:
         import time
@@ -440,14 +549,25 @@ class CompiledRK4:
             return self._python.integrate(ode, t_span, y0, rtol=rtol, atol=atol, events=events)
         _chunk_counts(ode)[0] += 1
         t_a, t_b = float(t_span[0]), float(t_span[1])
-        n = max(1, int(np.ceil((t_b - t_a) / self.step - 1e-9)))
+        n = self._python._steps(ode, t_a, t_b)
         h = (t_b - t_a) / n
         # the budget as PlantODE counts it: four right-hand sides a step, one at the start
         ode.nfev += 4 * n + 1
         if ode.max_nfev is not None and ode.nfev > ode.max_nfev:
             raise BudgetExceeded(f"{ode.nfev} right-hand sides (budget max_nfev = "
                                  f"{ode.max_nfev}) at t = {t_a:.6g} s")
-        status, k, _, _, yf, ff = rk.steps(t_a, t_b, n, yz0)
+        times = getattr(ode, "output_times", None)
+        want = times is not None and getattr(ode, "output_signals", False)
+        sig_idx = _step_end_indices(t_a, t_b, n, times if want else None)
+        if sig_idx.size:
+            status, k, _, _, yf, ff, sig = rk.steps_signals(t_a, t_b, n, yz0, sig_idx)
+            ok = sig_idx <= k
+            t_rows = t_a + h * sig_idx[ok]
+            t_rows[sig_idx[ok] == n] = t_b
+            ode.__dict__.setdefault("_rk4_signal_rows", []).append(
+                (t_rows, yf[sig_idx[ok]], sig[ok]))
+        else:
+            status, k, _, _, yf, ff = rk.steps(t_a, t_b, n, yz0)
         if ode._deadline is not None and time.perf_counter() > ode._deadline:
             raise BudgetExceeded(f"wall time above the budget max_wall_time = "
                                  f"{ode.max_wall_time:.3g} s at t = {t_b:.6g} s")

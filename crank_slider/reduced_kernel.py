@@ -49,7 +49,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from .dynamics import Forcing
     from .plant import CrankSlider
 
-__all__ = ["ReducedKernel", "SIGNAL_NAMES", "reduced_rhs", "rk4_steps", "signals_at",
+__all__ = ["ReducedKernel", "SIGNAL_NAMES", "reduced_rhs", "rk4_steps", "rk4_steps_signals",
+           "signals_at", "signal_row",
            "kernels", "tree_arrays", "N_WORKS", "project"]
 
 N_WORKS = 9  # len(WORK_NAMES): gas, load, six friction terms, damping
@@ -145,14 +146,42 @@ def rk4_steps(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v, yt, k2, k3,
     step ends at t_b exactly, as FixedStepRK4), and the same as full states
     (q, v, works) and their derivatives in Yf, Ff (n+1, 2 nj + 9). Returns
     (status, steps done): status 0, -1 a non-finite state after step k
-    (Ys[k+1] not valid), -2 a singular KKT matrix.
+    (Ys[k+1] not valid), -2 a singular KKT matrix. :func:`rk4_steps_signals`
+    with no signal rows.
+    """
+    return rk4_steps_signals(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v, yt, k2,
+                             k3, k4, t_a, t_b, n, Ys, Fs, Yf, Ff, np.zeros(0, dtype=np.int64),
+                             np.zeros((0, _N_SIG)))
+
+
+def rk4_steps_signals(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v, yt, k2, k3, k4,
+                      t_a, t_b, n, Ys, Fs, Yf, Ff, sig_idx, Sig):
+    """:func:`rk4_steps`, and the signals of SIGNAL_NAMES at the step ends ``sig_idx``.
+
+    sig_idx (m,) int, ascending step-end indices in 0..n (0 the start); Sig (m,
+    len(SIGNAL_NAMES)) gets row r at step end ``sig_idx[r]`` from the
+    right-hand side the loop evaluates there anyway (:func:`signal_row`: the
+    values :func:`signals_at` gives at that state, to rounding). Rows past the
+    steps done are not written. Returns (status, steps done) as rk4_steps.
     """
     ny = Ys.shape[1]
+    nc3 = 3 * tr.ints[2]
+    acc = np.zeros(5)
+    s_dep = np.zeros(nc3)
+    sys = np.zeros((nc3, nc3 + 1))
+    s_st = np.zeros(5)
+    m_sig = sig_idx.size
+    r = 0
     h = (t_b - t_a) / n
     if reduced_rhs(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v, t_a, Ys[0],
                    Fs[0]) != 0:
         return -2, 0
     _full_row(tr, q, v, zdd, Ys[0], Fs[0], Yf[0], Ff[0])
+    while r < m_sig and sig_idx[r] <= 0:
+        if sig_idx[r] == 0 and signal_row(tr, w, fo, zdd, q, v, acc, sys, s_dep, s_st,
+                                          Sig[r]) != 0:
+            return -2, 0
+        r += 1
     for k in range(n):
         t = t_a + k * h
         y = Ys[k]
@@ -185,6 +214,11 @@ def rk4_steps(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v, yt, k2, k3,
                        Fs[k + 1]) != 0:
             return -2, k
         _full_row(tr, q, v, zdd, yn, Fs[k + 1], Yf[k + 1], Ff[k + 1])
+        while r < m_sig and sig_idx[r] <= k + 1:
+            if sig_idx[r] == k + 1 and signal_row(tr, w, fo, zdd, q, v, acc, sys, s_dep,
+                                                  s_st, Sig[r]) != 0:
+                return -2, k
+            r += 1
     return 0, n
 
 
@@ -244,15 +278,13 @@ def signals_at(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, ts, Q, V, out):
     nr = tr.ints[1]
     nc3 = 3 * tr.ints[2]
     ip = tr.ints[4]
-    ip_dep = tr.ints[6]
     T = tr.T
-    area = tr.floats[2]
     acc = np.zeros(5)
     s_dep = np.zeros(nc3)
     sys = np.zeros((nc3, nc3 + 1))
+    s_st = np.zeros(5)
     zz = np.zeros(nr)
     zzd = np.zeros(nr)
-    nm = tr.pm_q.shape[0]
     for n in range(ts.size):
         q = Q[n]
         v = V[n]
@@ -285,73 +317,94 @@ def signals_at(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, ts, Q, V, out):
         mass_reduced(tr, w)
         if reduced_accelerations(tr, w, tau_z, zdd, lam) != 0:
             return n + 1
-        station_accelerations(tr, w, zdd, acc)
-        # rigid direction: s[crank] = 1, G[:, dep] s[dep] = -G[:, crank]
-        cc = tr.crank_col[0]
-        for a in range(nc3):
-            for b in range(nc3):
-                sys[a, b] = w.G[a, tr.dep[b]]
-            sys[a, nc3] = -w.G[a, cc]
-        if _gauss_solve(sys, nc3) != 0:
+        if signal_row(tr, w, fo, zdd, q, v, acc, sys, s_dep, s_st, out[n]) != 0:
             return n + 1
+    return 0
+
+
+def signal_row(tr, w, fo, zdd, q, v, acc, sys, s_dep, s_st, o):
+    """One row of SIGNAL_NAMES into o at joint state (q, v), after the tree pass, the
+    forces (fo of :func:`~crank_slider.force_kernels.applied_scalars`) and the
+    reduced accelerations zdd at that state (as :func:`reduced_rhs` and
+    :func:`signals_at` leave them). acc (5,), sys (3 nc, 3 nc + 1), s_dep (3 nc,),
+    s_st (5,) scratch. Returns 0, or 1 for a singular dependent block."""
+    nj = tr.ints[0]
+    nr = tr.ints[1]
+    nc3 = 3 * tr.ints[2]
+    ip = tr.ints[4]
+    ip_dep = tr.ints[6]
+    area = tr.floats[2]
+    nm = tr.pm_q.shape[0]
+    theta = 0.0
+    theta_dot = 0.0
+    for i in range(nj):
+        theta += tr.pth_q[i] * q[i]
+        theta_dot += tr.pth_q[i] * v[i]
+    station_accelerations(tr, w, zdd, acc)
+    # rigid direction: s[crank] = 1, G[:, dep] s[dep] = -G[:, crank]
+    cc = tr.crank_col[0]
+    for a in range(nc3):
         for b in range(nc3):
-            s_dep[b] = sys[b, nc3]
-        s_st = np.empty(5)
-        for k in range(5):
-            s = w.jz[k, cc]
-            for b in range(nc3):
-                s += w.jz[k, tr.dep[b]] * s_dep[b]
-            s_st[k] = s
-        s_ip = s_dep[ip_dep]
-        half = 0.5 * (s_st[_J1] + s_st[_J2])
-        o = out[n]
-        theta_ddot = 0.0
-        for c in range(nr):
-            theta_ddot += tr.p_theta[c] * zdd[c]
-        p_gas = fo[OUT_P_GAS]
-        f0 = OUT_FRICTION
-        o[0] = theta
-        o[1] = theta_dot
-        o[2] = theta_ddot
-        o[3] = q[ip]
-        o[4] = v[ip]
-        o[5] = p_gas
-        o[6] = -p_gas * area * s_ip
-        o[7] = -fo[OUT_T_LOAD] * s_st[_FLY]
-        t_terms = (fo[f0] * s_ip, fo[f0 + 1] * s_ip, fo[f0 + 2] * s_ip,
-                   fo[f0 + 3] * s_st[_GEAR], fo[f0 + 4] * half, fo[f0 + 5] * half)
-        o[8] = t_terms[0] + t_terms[1] + t_terms[2] + t_terms[3] + t_terms[4] + t_terms[5]
-        ke, pe, se = energies(tr, w)
-        o[9] = ke
-        o[10] = pe + se
-        r = 0.0
-        for a in range(nc3):
-            if abs(w.res[a]) > r:
-                r = abs(w.res[a])
-        o[11] = r
-        o[12] = 0.0
-        for k in range(6):
-            o[13 + k] = t_terms[k]
-            o[19 + k] = fo[f0 + k]
-        b0 = 25
-        for m in range(nm):
-            x = 0.0
-            xd = 0.0
-            for i in range(nj):
-                x += tr.pm_q[m, i] * q[i]
-                xd += tr.pm_q[m, i] * v[i]
-            o[b0 + 2 * m] = x
-            o[b0 + 2 * m + 1] = xd
-        b1 = b0 + 2 * nm
-        o[b1] = w.ang[_GEAR]
-        o[b1 + 1] = w.ang[_FLY]
-        o[b1 + 2] = w.ang[_GEAR] - w.ang[_J1]
-        o[b1 + 3] = w.w_st[_GEAR]
-        o[b1 + 4] = w.w_st[_FLY]
-        o[b1 + 5] = w.w_st[_GEAR] - w.w_st[_J1]
-        o[b1 + 6] = acc[_GEAR]
-        o[b1 + 7] = acc[_FLY]
-        o[b1 + 8] = acc[_GEAR] - acc[_J1]
+            sys[a, b] = w.G[a, tr.dep[b]]
+        sys[a, nc3] = -w.G[a, cc]
+    if _gauss_solve(sys, nc3) != 0:
+        return 1
+    for b in range(nc3):
+        s_dep[b] = sys[b, nc3]
+    for k in range(5):
+        s = w.jz[k, cc]
+        for b in range(nc3):
+            s += w.jz[k, tr.dep[b]] * s_dep[b]
+        s_st[k] = s
+    s_ip = s_dep[ip_dep]
+    half = 0.5 * (s_st[_J1] + s_st[_J2])
+    theta_ddot = 0.0
+    for c in range(nr):
+        theta_ddot += tr.p_theta[c] * zdd[c]
+    p_gas = fo[OUT_P_GAS]
+    f0 = OUT_FRICTION
+    o[0] = theta
+    o[1] = theta_dot
+    o[2] = theta_ddot
+    o[3] = q[ip]
+    o[4] = v[ip]
+    o[5] = p_gas
+    o[6] = -p_gas * area * s_ip
+    o[7] = -fo[OUT_T_LOAD] * s_st[_FLY]
+    t_terms = (fo[f0] * s_ip, fo[f0 + 1] * s_ip, fo[f0 + 2] * s_ip,
+               fo[f0 + 3] * s_st[_GEAR], fo[f0 + 4] * half, fo[f0 + 5] * half)
+    o[8] = t_terms[0] + t_terms[1] + t_terms[2] + t_terms[3] + t_terms[4] + t_terms[5]
+    ke, pe, se = energies(tr, w)
+    o[9] = ke
+    o[10] = pe + se
+    r = 0.0
+    for a in range(nc3):
+        if abs(w.res[a]) > r:
+            r = abs(w.res[a])
+    o[11] = r
+    o[12] = 0.0
+    for k in range(6):
+        o[13 + k] = t_terms[k]
+        o[19 + k] = fo[f0 + k]
+    b0 = 25
+    for m in range(nm):
+        x = 0.0
+        xd = 0.0
+        for i in range(nj):
+            x += tr.pm_q[m, i] * q[i]
+            xd += tr.pm_q[m, i] * v[i]
+        o[b0 + 2 * m] = x
+        o[b0 + 2 * m + 1] = xd
+    b1 = b0 + 2 * nm
+    o[b1] = w.ang[_GEAR]
+    o[b1 + 1] = w.ang[_FLY]
+    o[b1 + 2] = w.ang[_GEAR] - w.ang[_J1]
+    o[b1 + 3] = w.w_st[_GEAR]
+    o[b1 + 4] = w.w_st[_FLY]
+    o[b1 + 5] = w.w_st[_GEAR] - w.w_st[_J1]
+    o[b1 + 6] = acc[_GEAR]
+    o[b1 + 7] = acc[_FLY]
+    o[b1 + 8] = acc[_GEAR] - acc[_J1]
     return 0
 
 
@@ -367,7 +420,8 @@ def kernels() -> dict | None:
         if fks is None:
             return None
         _COMPILED = _jit.compile_functions(
-            [reduced_rhs, rk4_steps, signals_at, _full_row, hermite_eval, _stage_failure],
+            [reduced_rhs, rk4_steps, rk4_steps_signals, signals_at, signal_row, _full_row,
+             hermite_eval, _stage_failure],
             overrides={"applied_scalars": fks["applied_scalars"],
                        "force_powers": fks["force_powers"]})
     return _COMPILED
@@ -465,7 +519,8 @@ class ReducedKernel:
         self.compiled = k is not None
         g = globals()
         self._k = k if k is not None else {n: g[n] for n in ("reduced_rhs", "rk4_steps",
-                                                             "signals_at", "hermite_eval")}
+                                                             "rk4_steps_signals", "signals_at",
+                                                             "hermite_eval")}
         tr = self.tr
         self.nr = int(tr.ints[1])
         nj, nc3 = int(tr.ints[0]), 3 * int(tr.ints[2])
@@ -534,20 +589,48 @@ class ReducedKernel:
                                          int(n), ys, fs, yf, ff)
         return int(status), int(k), ys, fs, yf, ff
 
+    def steps_signals(self, t_a: float, t_b: float, n: int, yz0: np.ndarray,
+                      sig_idx: np.ndarray
+                      ) -> tuple[int, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                 np.ndarray]:
+        """:meth:`steps`, and the signals (m, len(SIGNAL_NAMES)) at the step ends
+        ``sig_idx`` (m,) (ascending indices in 0..n, 0 the start): the 7th item, rows
+        past the steps done not written (:func:`rk4_steps_signals`)."""
+        ys = np.empty((n + 1, self.ny))
+        fs = np.empty((n + 1, self.ny))
+        nf = 2 * self.T.shape[0] + N_WORKS
+        yf = np.empty((n + 1, nf))
+        ff = np.empty((n + 1, nf))
+        sig_idx = np.ascontiguousarray(sig_idx, dtype=np.int64)
+        sig = np.zeros((sig_idx.size, _N_SIG))
+        ys[0] = yz0
+        status, k = self._k["rk4_steps_signals"](
+            *self._common(), self._q, self._v, self._yt, self._k2, self._k3, self._k4,
+            float(t_a), float(t_b), int(n), ys, fs, yf, ff, sig_idx, sig)
+        return int(status), int(k), ys, fs, yf, ff, sig
+
     def dense(self, ts: np.ndarray, ys: np.ndarray, fs: np.ndarray) -> CompiledHermite:
         """The dense output through full step-end states and derivatives."""
         return CompiledHermite(ts, ys, fs, self._k["hermite_eval"])
 
     def signals(self, t: np.ndarray, q: np.ndarray, v: np.ndarray) -> dict[str, np.ndarray]:
         """Every signal of SIGNAL_NAMES at the states (q[i], v[i]) and times t[i]."""
+        out = self.signal_array(t, q, v)
+        return {k: out[:, j].copy() for j, k in enumerate(SIGNAL_NAMES)}
+
+    def signal_array(self, t: np.ndarray, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """:meth:`signals` as one array (n, len(SIGNAL_NAMES)), columns in SIGNAL_NAMES
+        order."""
         t = np.ascontiguousarray(t, dtype=float)
         q = np.ascontiguousarray(np.atleast_2d(q), dtype=float)
         v = np.ascontiguousarray(np.atleast_2d(v), dtype=float)
         out = np.zeros((t.size, _N_SIG))
+        if t.size == 0:
+            return out
         bad = self._k["signals_at"](*self._common(), t, q, v, out)
         if bad != 0:
             raise np.linalg.LinAlgError(f"singular reduced KKT matrix at sample {bad - 1}")
-        return {k: out[:, j].copy() for j, k in enumerate(SIGNAL_NAMES)}
+        return out
 
 
 class CompiledHermite:

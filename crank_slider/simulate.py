@@ -480,6 +480,10 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
         if np.any(np.diff(t_eval) <= 0) or t_eval[0] < t0 or t_eval[-1] > t1:
             raise SimulationError("t_eval must be increasing and inside t_span")
     bounds = _chunk_bounds(t0, t1, math.radians(project_every_deg) / omega)
+    # the samples, for an integrator that puts its step ends on them and computes their
+    # signals in its loop (CompiledRK4; its signals() below)
+    ode.output_times = t_eval
+    ode.output_signals = outputs == "all"
 
     sign = 1.0 if theta_dot0 > 0 else -1.0
     guard_events = []

@@ -32,11 +32,13 @@ def reduced():
 @pytest.fixture(scope="module")
 def firing_pair(reduced):
     # 40 deg around firing TDC with a load: the compiled default and the
-    # Python FixedStepRK4 at the same step, same start
+    # Python FixedStepRK4 at the same steps (both put their step ends on the
+    # output samples), same start
     kw = dict(theta0=math.radians(350), theta_dot0=W, load=31.0)
     t_end = math.radians(40) / W
     rc = simulate(reduced, (0.0, t_end), **kw)
-    rp = simulate(reduced, (0.0, t_end), method=FixedStepRK4(reduced.reduced_step), **kw)
+    rp = simulate(reduced, (0.0, t_end),
+                  method=FixedStepRK4(reduced.reduced_step, align_outputs=True), **kw)
     return rc, rp, kw
 
 
@@ -151,3 +153,68 @@ def test_state_outside_the_basis_runs_on_the_python_scheme(reduced):
     assert r.stats["compiled"] is False and r.stats["compiled_chunks"] == 0
     assert r.stats["compiled_fallback"] == "state outside the basis"
     assert r.q[0, k] == pytest.approx(q[k], abs=1e-12)
+
+
+def test_aligned_steps_end_on_the_samples_at_bounded_cost():
+    # independent check of the step rule on a plain grid: 1-deg samples at
+    # 150 rad/s (116.4 us) over a 90-deg chunk, longest step 60.7 us: 173
+    # steps unaligned, 180 (two per sample) aligned - within the bound of
+    # 1.2 right-hand sides per sample (4 per step: 7 steps <= 27); a sample
+    # grid no count within the bound meets keeps the unaligned count
+    from crank_slider.integrators import ALIGN_RHS_PER_SAMPLE, _rk4_step_count
+
+    d = math.radians(1.0) / W
+    times = np.arange(0.0, 0.01, d)
+    t_a, t_b = 15 * d, 105 * d
+    step = 6.07e-5
+    n0 = _rk4_step_count(step, t_a, t_b)
+    n = _rk4_step_count(step, t_a, t_b, times)
+    assert n0 == math.ceil(90 * d / step) == 173
+    assert n == 180
+    assert 4 * (n - n0) <= ALIGN_RHS_PER_SAMPLE * 90
+    inside = times[(times > t_a + 1e-12) & (times <= t_b + 1e-12)]
+    x = (inside - t_a) / ((t_b - t_a) / n)
+    # every sample on a step end to 1e-9 of a step (rounding: ~1e-12 measured)
+    assert np.max(np.abs(x - np.rint(x))) < 1e-9
+    # samples every 0.7 of the longest step's multiple: 1.43 steps apart needs
+    # 10 steps per 7 samples; bounded by 1.2 * 7 / 4 = 2 extra steps: refused
+    times2 = np.arange(0.0, 0.01, 1.43 * step)
+    assert _rk4_step_count(step, times2[3], times2[10], times2) \
+        == math.ceil(7 * 1.43 - 1e-9)
+
+
+def test_signals_from_the_step_ends_equal_the_signals_at_those_states(reduced):
+    # one 1432 rpm cycle's first 90 deg, firing, default (aligned) steps: every
+    # sample's signals come from the loop's step-end rows (a spy counts them)
+    # and equal the kernel recomputed at the returned states (signals_at, the
+    # path of the unaligned scheme) to 1e-9 of each signal's scale: both are
+    # the same formulas at the same states, the rows from z and the
+    # recomputation from q = T z (round-off ~1e-10 measured on y3, a
+    # difference of two ~12 rad station angles); the constraint residual
+    # (round-off itself, ~1e-17 m) to 1e-15 m
+    import crank_slider.integrators as integ
+    from crank_slider.reduced_kernel import ReducedKernel
+
+    seen = {}
+    orig = integ.CompiledRK4.signals
+
+    def spy(self, ode, t, q, v):
+        out = orig(self, ode, t, q, v)
+        seen["from_steps"] = ode.__dict__.get("_rk4_signals_from_steps")
+        seen["forcing"] = ode.forcing
+        return out
+
+    integ.CompiledRK4.signals = spy
+    try:
+        r = simulate(reduced, (0.0, math.radians(90) / W), theta_dot0=W, load=31.0)
+    finally:
+        integ.CompiledRK4.signals = orig
+    assert r.success and r.stats["compiled"]
+    assert seen["from_steps"] == r.t.size == 91
+    ref = ReducedKernel(reduced, seen["forcing"]).signals(r.t, r.q, r.v)
+    for k in SIGNAL_NAMES:
+        if k == "constraint_residual":
+            assert np.max(np.abs(r.signals[k] - ref[k])) < 1e-15
+            continue
+        scale = max(np.max(np.abs(ref[k])), 1e-300)
+        assert np.max(np.abs(r.signals[k] - ref[k])) <= 1e-9 * scale, k
