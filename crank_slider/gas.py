@@ -461,13 +461,20 @@ class GasPressureTable:
             Column 0 the n + 1 breakpoints in rad, columns 1-4 the power-basis
             coefficients (c0 s^3 + c1 s^2 + c2 s + c3, Pa/rad^k) of each of the
             n intervals (the last row's are zeros): the arguments ``x`` and
-            ``coef`` of :func:`pchip_eval`.
+            ``coef`` of :func:`pchip_eval`. Read-only, made once per table.
         """
-        a, x, period, coef, _ = self._fast
-        tab = np.zeros((len(x), 5))
-        tab[:, 0] = x
-        tab[:-1, 1:] = coef
-        return a, period, tab
+        cached = self.__dict__.get("_kernel_arrays")
+        if cached is None:
+            # built once per table (from the fast path's Python lists: ~15 ms, a sixth
+            # of a 1432 rpm cycle's real-time budget), read-only
+            a, x, period, coef, _ = self._fast
+            tab = np.zeros((len(x), 5))
+            tab[:, 0] = x
+            tab[:-1, 1:] = coef
+            tab.setflags(write=False)
+            cached = (a, period, tab)
+            object.__setattr__(self, "_kernel_arrays", cached)
+        return cached
 
     def __call__(self, theta: ArrayLike) -> float | NDArray[np.float64]:
         """Absolute cylinder pressure.

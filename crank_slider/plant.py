@@ -770,7 +770,7 @@ class CrankSlider:
     def default_projection_deg(self) -> float:
         """Crank degrees between projections onto the closures (and solver restarts)
         that ``simulate`` uses by default: 30 for the rigid plant, 90 for the
-        full lumped elastic plant, 15 for a reduced one.
+        full lumped elastic plant and for a reduced one.
 
         The full plant's default integrator also projects after any accepted
         step whose closure error exceeds :attr:`default_step_projection_tol`,
@@ -782,10 +782,19 @@ class CrankSlider:
         but 1.1e-8 m without load (6.4 k / 6.6 k right-hand sides); 90-degree
         chunks with step projection at 3e-10 m: 6.3e-10 and 7.7e-10 m (5.6 k /
         6.0 k); 30-degree chunks without it: 2.5e-9 m (5.9 k).
+
+        A reduced plant's RK4 holds the drift by the Baumgarte terms alone:
+        one firing cycle at 1432 rpm, largest closure residual at the samples
+        1.77e-10 m with 15-degree chunks, 1.58e-10 (30), 1.72e-10 (90),
+        2.2e-10 m with no projection over the cycle; modal coordinates q1..q4
+        within 9e-6 of their amplitude of the 15-degree run's at 90 degrees
+        (the steps per chunk change). 90 degrees: 8 chunks a cycle instead
+        of 48, each costing ~0.6 ms of Python (projection, events, dense
+        output) - 10 % of a cycle's time at 15 degrees.
         """
         if not self.elastic:
             return 30.0
-        return 90.0 if self.basis is None else 15.0
+        return 90.0
 
     #: closure error (m) above which the full plant's default integrator projects
     #: the state after an accepted step (:attr:`default_projection_deg`)

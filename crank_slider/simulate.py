@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from .dynamics import (
     STATIC_ABOVE_HZ,
@@ -238,6 +238,20 @@ def _check_float(name: str, value, *, positive=False, nonzero=False) -> float:
     return value
 
 
+_BLAS = None
+
+
+def _blas_controller() -> ThreadpoolController:
+    """One ThreadpoolController for the process, made at the first run: finding the
+    loaded BLAS libraries took 6-13 ms a call (threadpool_limits does it every time),
+    a tenth of a reduced-plant cycle's real-time budget; BLAS is loaded with numpy
+    and scipy, before any run."""
+    global _BLAS
+    if _BLAS is None:
+        _BLAS = ThreadpoolController()
+    return _BLAS
+
+
 def _resolve_gas(plant: CrankSlider, gas):
     from .gas import GasModel, WiebeDieselPressure
 
@@ -336,7 +350,7 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
         Crank angle between projections onto the closures (and solver
         restarts), degrees at the initial speed. Default: the plant's
         :attr:`~crank_slider.plant.CrankSlider.default_projection_deg` (30
-        for the rigid plant, 15 for the elastic one).
+        for the rigid plant, 90 for the elastic ones).
     progress : bool, optional
         Show a progress bar in crank degrees (default: when the run is
         longer than 20 crank revolutions); it stays on screen at the end.
@@ -521,7 +535,7 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
     theta_start = ode.crank_angle(y0)
     taken = np.zeros(t_eval.size, dtype=bool)
     try:
-        with threadpool_limits(limits=1, user_api="blas"):
+        with _blas_controller().limit(limits=1, user_api="blas"):
             for k, (t_a, t_b) in enumerate(zip(bounds[:-1], bounds[1:], strict=True)):
                 last = k == len(bounds) - 2
                 chunk_events = [_with_terminal(ev, remaining[i])
