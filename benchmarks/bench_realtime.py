@@ -130,7 +130,8 @@ def reduced_compiled(repeats: int = 3, log=print) -> dict:
     reduced = CrankSlider(EngineParameters.default(), reduction="modal")
     simulate(reduced, (0.0, T / 50), theta_dot0=W)  # warm: numba cache, basis, step
     spent = {"steps": 0.0, "signals": 0.0}
-    steps0, signals0 = rkm.ReducedKernel.steps, rkm.ReducedKernel.signals
+    steps0, signals0 = rkm.ReducedKernel.steps, rkm.ReducedKernel.signal_array
+    steps_sig0 = rkm.ReducedKernel.steps_signals
 
     def timed(fn, key):
         def wrapper(self, *a):
@@ -143,7 +144,8 @@ def reduced_compiled(repeats: int = 3, log=print) -> dict:
 
     rows = []
     rkm.ReducedKernel.steps = timed(steps0, "steps")
-    rkm.ReducedKernel.signals = timed(signals0, "signals")
+    rkm.ReducedKernel.steps_signals = timed(steps_sig0, "steps")  # with the step-end signals
+    rkm.ReducedKernel.signal_array = timed(signals0, "signals")  # samples not at step ends
     try:
         for _ in range(repeats):
             spent.update(steps=0.0, signals=0.0)
@@ -152,7 +154,8 @@ def reduced_compiled(repeats: int = 3, log=print) -> dict:
                        python_s=row["wall_best_s"] - spent["steps"] - spent["signals"])
             rows.append(row)
     finally:
-        rkm.ReducedKernel.steps, rkm.ReducedKernel.signals = steps0, signals0
+        rkm.ReducedKernel.steps, rkm.ReducedKernel.signal_array = steps0, signals0
+        rkm.ReducedKernel.steps_signals = steps_sig0
     best = min(rows, key=lambda r: r["wall_best_s"])
     best = dict(best, walls=[r["wall_best_s"] for r in rows],
                 cpus=[r["cpu_of_best_s"] for r in rows],
