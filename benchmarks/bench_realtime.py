@@ -117,9 +117,10 @@ def anatomy(plant, log=print, **kw) -> dict:
 def reduced_compiled(repeats: int = 3, log=print) -> dict:
     """The reduced plant's default (compiled RK4) at 1432 rpm, one cycle: real-time factor,
     wall and CPU, best of ``repeats`` in this process (numba's compile / cache load
-    happens in the warm-up run before), and where its time goes: the compiled steps,
-    the compiled signals and the Python around them (projections, dense output,
-    events), each summed over the run; the cost of one compiled right-hand side
+    happens in the warm-up run before), and where its time goes: the compiled steps
+    (with the signals of the samples on step ends), the compiled signals of the
+    other samples and the Python around them (projections, dense output, events),
+    each summed over the run; the cost of one compiled right-hand side
     (timed alone in the compiled loop, best of 5); and, for the ratio, the same run
     on the Python FixedStepRK4 over 1/8 of the cycle."""
     import numpy as np

@@ -727,13 +727,24 @@ class CrankSlider:
         (``reduction="modal"``) is not stiff: fixed-step RK4 compiled
         (:class:`~crank_slider.integrators.CompiledRK4`: the steps and the output
         signals in numba where the forcing compiles, else
-        :class:`~crank_slider.integrators.FixedStepRK4`, the same scheme) at omega_max h = 2
-        (:attr:`reduced_step`, 30 us for the default engine; stability limit
-        2.83), 5.6 k right-hand sides a 1432 rpm cycle; q1..q4 within 3.7e-4
-        (1432 rpm) and 1.3e-4 (700 rpm) of their amplitude against DOP853 at
-        rtol 1e-10 of the same plant (``rtol`` is ignored by that scheme; pass
-        ``method=FixedStepRK4(h)`` for another step). Before issue 12 the
-        default was rtol 1e-6 from zero deflection with finite-difference
+        :class:`~crank_slider.integrators.FixedStepRK4`, the same scheme) at
+        omega_max h <= 2 (:attr:`reduced_step`, 60.7 us for the default
+        engine; stability limit 2.83), each chunk's step shortened where that
+        puts the step ends on the output samples for at most 1.2 right-hand
+        sides per sample (``align_outputs``: the samples' signals then come
+        from the loop's own step-end evaluations; 1-degree samples at 1432
+        rpm: 58.2 us, two steps a sample), 90-degree chunks
+        (:attr:`default_projection_deg`). One firing cycle: 5,768 right-hand
+        sides at 1432 rpm, 11,528 at 700 rpm; q1..q4 within 3.2e-4 (1432 rpm)
+        and 1.2e-4 (700 rpm) of their amplitude against DOP853 at rtol 1e-10
+        of the same plant (``tests/test_reduced_plant.py``, slow); closure
+        residual at the samples 1.5e-10 m. ``rtol`` is ignored by that
+        scheme; pass ``method=FixedStepRK4(h)`` for another step. One cycle
+        at 1432 rpm took 0.25-0.28 s CPU (0.30-0.34 times real time, CPU-based,
+        on a machine loaded 3-5 on 2 cores; ``benchmarks/bench_realtime.py
+        --reduced-only``): about 36 us CPU per right-hand side make 90 % of
+        it. Before issue 12 the default was rtol 1e-6 from zero deflection
+        with finite-difference
         Jacobians: 69 k right-hand sides a cycle. Pass ``rtol`` for tighter
         results.
         """

@@ -14,7 +14,10 @@ RK4 steps of it (as :class:`~crank_slider.integrators.FixedStepRK4` does on
 the full state ``(q, v, works) = (T z, T z_dot, works)``: the scheme is linear,
 so both give the same states to rounding); :func:`signals_at` computes the
 signals of ``simulate`` at given joint states (as
-:func:`~crank_slider.simulate.evaluate_signals` does, through Pinocchio).
+:func:`~crank_slider.simulate.evaluate_signals` does, through Pinocchio);
+:func:`rk4_steps_signals` writes them at chosen step ends from the
+right-hand side the loop evaluates there anyway (:func:`signal_row`, the
+one definition of a row both use).
 
 The functions are plain Python over arrays that numba compiles
 (:func:`kernels`, with the tree kernels of :mod:`crank_slider.tree_kernel` and

@@ -249,3 +249,29 @@ def test_observer_eps_fe_on_the_reduced_plant_within_0_01_of_the_full():
             res = run_case(case, reduction=red)
             eps[red] = accuracy_table(res)["T_fe"]["vs_T_fa"]
         assert abs(eps["modal"] - eps[None]) < 0.01, (case, eps)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("w", [73.3, 150.0])
+def test_reduced_default_cycle_meets_the_accuracy_criterion(reduced, w):
+    # issue 12's criterion on the reduced plant's own default run (the
+    # compiled RK4, steps put on the 1-degree samples, 90-degree chunks),
+    # one firing cycle: modal coordinates q1..q4 within 1e-3 of their
+    # amplitude (max |error| / max |reference|) against DOP853 at rtol 1e-10
+    # on the same plant from the same start (an independent adaptive scheme
+    # through the Python right-hand side). Measured: see
+    # CrankSlider.default_integrator. Closure residual below the physics
+    # tests' 1e-9 m.
+    t_end = 4 * math.pi / w
+    r = simulate(reduced, (0.0, t_end), theta_dot0=w)
+    ref = simulate(reduced, (0.0, t_end), theta_dot0=w, method="DOP853", rtol=1e-10,
+                   max_nfev=None, max_wall_time=None, project_every_deg=15.0)
+    assert r.success and ref.success and np.array_equal(r.t, ref.t)
+    assert r.stats["method"] == "RK4" and r.stats["compiled"]
+    errs = []
+    for k in ("q1", "q2", "q3", "q4"):
+        b = ref.signals[k]
+        errs.append(np.max(np.abs(r.signals[k] - b)) / np.max(np.abs(b)))
+    print(f"\n{w} rad/s: q1..q4 error / amplitude {['%.2g' % e for e in errs]}")
+    assert max(errs) < 1e-3, errs
+    assert r.stats["max_constraint_residual"] < 1e-9
