@@ -272,6 +272,6 @@ def test_reduced_default_cycle_meets_the_accuracy_criterion(reduced, w):
     for k in ("q1", "q2", "q3", "q4"):
         b = ref.signals[k]
         errs.append(np.max(np.abs(r.signals[k] - b)) / np.max(np.abs(b)))
-    print(f"\n{w} rad/s: q1..q4 error / amplitude {['%.2g' % e for e in errs]}")
+    print(f"\n{w} rad/s: q1..q4 error / amplitude {[f'{e:.2g}' for e in errs]}")
     assert max(errs) < 1e-3, errs
     assert r.stats["max_constraint_residual"] < 1e-9
