@@ -118,9 +118,10 @@ def anatomy(plant, log=print, **kw) -> dict:
 def reduced_compiled(repeats: int = 3, log=print) -> dict:
     """The reduced plant's default (compiled RK4) at 1432 rpm, one cycle: real-time factor,
     wall and CPU, best of ``repeats`` in this process (numba's compile / cache load
-    happens in the warm-up run before), and where its time goes: the compiled steps,
-    the compiled signals and the Python around them (projections, dense output,
-    events), each summed over the run; the cost of one compiled right-hand side
+    happens in the warm-up run before), and where its time goes: the compiled steps
+    (with the signals of the samples on step ends), the compiled signals of the
+    other samples and the Python around them (projections, dense output, events),
+    each summed over the run; the cost of one compiled right-hand side
     (timed alone in the compiled loop, best of 5); and, for the ratio, the same run
     on the Python FixedStepRK4 over 1/8 of the cycle."""
     import numpy as np
@@ -131,7 +132,8 @@ def reduced_compiled(repeats: int = 3, log=print) -> dict:
     reduced = CrankSlider(EngineParameters.default(), reduction="modal")
     simulate(reduced, (0.0, T / 50), theta_dot0=W)  # warm: numba cache, basis, step
     spent = {"steps": 0.0, "signals": 0.0}
-    steps0, signals0 = rkm.ReducedKernel.steps, rkm.ReducedKernel.signals
+    steps0, signals0 = rkm.ReducedKernel.steps, rkm.ReducedKernel.signal_array
+    steps_sig0 = rkm.ReducedKernel.steps_signals
 
     def timed(fn, key):
         def wrapper(self, *a):
@@ -144,7 +146,8 @@ def reduced_compiled(repeats: int = 3, log=print) -> dict:
 
     rows = []
     rkm.ReducedKernel.steps = timed(steps0, "steps")
-    rkm.ReducedKernel.signals = timed(signals0, "signals")
+    rkm.ReducedKernel.steps_signals = timed(steps_sig0, "steps")  # with the step-end signals
+    rkm.ReducedKernel.signal_array = timed(signals0, "signals")  # samples not at step ends
     try:
         for _ in range(repeats):
             spent.update(steps=0.0, signals=0.0)
@@ -153,7 +156,8 @@ def reduced_compiled(repeats: int = 3, log=print) -> dict:
                        python_s=row["wall_best_s"] - spent["steps"] - spent["signals"])
             rows.append(row)
     finally:
-        rkm.ReducedKernel.steps, rkm.ReducedKernel.signals = steps0, signals0
+        rkm.ReducedKernel.steps, rkm.ReducedKernel.signal_array = steps0, signals0
+        rkm.ReducedKernel.steps_signals = steps_sig0
     best = min(rows, key=lambda r: r["wall_best_s"])
     best = dict(best, walls=[r["wall_best_s"] for r in rows],
                 cpus=[r["cpu_of_best_s"] for r in rows],
