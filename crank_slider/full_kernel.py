@@ -560,8 +560,10 @@ def kernels() -> dict | None:
                                               "error_model": "numpy"})
         if out is None:  # pragma: no cover - numba imported by force_kernels
             return None
+        rks = rkm.kernels()
         out["signals_at"] = _compile_copy(
             rkm.signals_at, {"mass_reduced": out["_no_mass"],
+                             "signal_row": rks["signal_row"],  # one row's algebra, compiled
                              "reduced_accelerations": out["_kkt_identity"],
                              "applied_scalars": fks["applied_scalars"],
                              "force_powers": fks["force_powers"]}, "_full")
