@@ -405,7 +405,60 @@ class FixedStepRK4:
                        [np.array(x).reshape(-1, y.size) for x in y_ev])
 
 
-class CompiledRK4:
+class _CompiledKernelCache:
+    """What CompiledRK4 and CompiledDOP853 share: the compiled kernel of a PlantODE, made
+    once per PlantODE and remembered with the reason when there is none, and the
+    chunk counts ``simulate`` reports."""
+
+    fallback_reason: str | None
+    _cache_name = ""                 # the PlantODE attribute the kernel is kept under
+    _state_fallback: str | None = None  # the reason of a Python chunk with a kernel present
+
+    def _unsuitable(self, plant) -> str | None:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    @staticmethod
+    def _kernels():  # pragma: no cover - overridden
+        """The compiled kernels' dict, None without numba."""
+        raise NotImplementedError
+
+    def _make_kernel(self, ode):  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    def kernel(self, ode):
+        """The compiled kernel of ``ode`` (made once per PlantODE), or None with
+        :attr:`fallback_reason` set."""
+        cache = ode.__dict__.get(self._cache_name)
+        if cache is not None:
+            self.fallback_reason = cache[1]
+            return cache[0]
+        from . import force_kernels as fk
+
+        kern, reason = None, self._unsuitable(ode.plant)
+        if reason is None and self._kernels() is None:
+            reason = "numba is not available"
+        if reason is None:
+            try:
+                kern = self._make_kernel(ode)
+            except fk.ForcingNotCompilable as exc:
+                reason = f"forcing not compilable: {exc.reason}"
+        ode.__dict__[self._cache_name] = (kern, reason)
+        self.fallback_reason = reason
+        return kern
+
+    def run_info(self, ode) -> dict:
+        """Stats for ``simulate``: ``compiled`` (every chunk compiled), the chunks run each
+        way and, if any ran in Python, why."""
+        self.kernel(ode)
+        done = _chunk_counts(ode)
+        out = {"compiled": done[1] == 0 and done[0] > 0, "compiled_chunks": done[0],
+               "python_chunks": done[1]}
+        if done[1]:
+            out["compiled_fallback"] = self.fallback_reason or self._state_fallback
+        return out
+
+
+class CompiledRK4(_CompiledKernelCache):
     """:class:`FixedStepRK4` with the steps in compiled code: the reduced plant's default.
 
     The same scheme, steps, dense output and events as :class:`FixedStepRK4`;
@@ -453,40 +506,22 @@ class CompiledRK4:
         extra = "" if self.align_outputs else ", align_outputs=False"
         return f"CompiledRK4(step={self.step:.4g}{extra})"
 
-    def kernel(self, ode):
-        """The :class:`~crank_slider.reduced_kernel.ReducedKernel` of ``ode`` (made once per
-        PlantODE), or None with :attr:`fallback_reason` set."""
-        cache = ode.__dict__.get("_compiled_rk4")
-        if cache is not None:
-            self.fallback_reason = cache[1]
-            return cache[0]
-        from . import force_kernels as fk
-        from .reduced_kernel import ReducedKernel, kernels
+    _cache_name = "_compiled_rk4"
+    _state_fallback = "state outside the basis"
 
-        rk, reason = None, None
-        if getattr(ode.plant, "basis", None) is None:
-            reason = "not a reduced plant"
-        elif kernels() is None:
-            reason = "numba is not available"
-        else:
-            try:
-                rk = ReducedKernel(ode.plant, ode.forcing)
-            except fk.ForcingNotCompilable as exc:
-                reason = f"forcing not compilable: {exc.reason}"
-        ode.__dict__["_compiled_rk4"] = (rk, reason)
-        self.fallback_reason = reason
-        return rk
+    def _unsuitable(self, plant) -> str | None:
+        return "not a reduced plant" if getattr(plant, "basis", None) is None else None
 
-    def run_info(self, ode) -> dict:
-        """Stats for ``simulate``: ``compiled`` (every chunk compiled), the chunks run each
-        way and, if any ran in Python, why."""
-        self.kernel(ode)
-        done = _chunk_counts(ode)
-        out = {"compiled": done[1] == 0 and done[0] > 0, "compiled_chunks": done[0],
-               "python_chunks": done[1]}
-        if done[1]:
-            out["compiled_fallback"] = self.fallback_reason or "state outside the basis"
-        return out
+    @staticmethod
+    def _kernels():
+        from .reduced_kernel import kernels
+
+        return kernels()
+
+    def _make_kernel(self, ode):
+        from .reduced_kernel import ReducedKernel
+
+        return ReducedKernel(ode.plant, ode.forcing)
 
     def signals(self, ode, t, q, v) -> dict | None:
         """Every output signal at the samples, compiled; None where :meth:`kernel` is None.
@@ -670,7 +705,7 @@ def as_integrator(method, options: dict) -> Integrator:
     return method
 
 
-class CompiledDOP853:
+class CompiledDOP853(_CompiledKernelCache):
     """scipy's DOP853 with its step loop and right-hand side compiled: the rigid plant's default.
 
     The same run as :class:`SolveIvp` ``("DOP853")`` (carry_step on): each
@@ -710,40 +745,21 @@ class CompiledDOP853:
     def __repr__(self) -> str:
         return "CompiledDOP853()"
 
-    def kernel(self, ode):
-        """The :class:`~crank_slider.dop853_kernel.RigidKernel` of ``ode`` (made once per
-        PlantODE), or None with :attr:`fallback_reason` set."""
-        cache = ode.__dict__.get("_compiled_dop853")
-        if cache is not None:
-            self.fallback_reason = cache[1]
-            return cache[0]
-        from . import force_kernels as fk
-        from .dop853_kernel import RigidKernel, kernels
+    _cache_name = "_compiled_dop853"
 
-        rk, reason = None, None
-        if getattr(ode.plant, "elastic", True):
-            reason = "not the rigid plant"
-        elif kernels() is None:
-            reason = "numba is not available"
-        else:
-            try:
-                rk = RigidKernel(ode.plant, ode.forcing)
-            except fk.ForcingNotCompilable as exc:
-                reason = f"forcing not compilable: {exc.reason}"
-        ode.__dict__["_compiled_dop853"] = (rk, reason)
-        self.fallback_reason = reason
-        return rk
+    def _unsuitable(self, plant) -> str | None:
+        return "not the rigid plant" if getattr(plant, "elastic", True) else None
 
-    def run_info(self, ode) -> dict:
-        """Stats for ``simulate``: ``compiled`` (every chunk compiled), the chunks run each
-        way and, if any ran in Python, why."""
-        self.kernel(ode)
-        done = _chunk_counts(ode)
-        out = {"compiled": done[1] == 0 and done[0] > 0, "compiled_chunks": done[0],
-               "python_chunks": done[1]}
-        if done[1]:
-            out["compiled_fallback"] = self.fallback_reason
-        return out
+    @staticmethod
+    def _kernels():
+        from .dop853_kernel import kernels
+
+        return kernels()
+
+    def _make_kernel(self, ode):
+        from .dop853_kernel import RigidKernel
+
+        return RigidKernel(ode.plant, ode.forcing)
 
     def signals(self, ode, t, q, v) -> dict | None:
         """Every output signal at the samples, compiled
