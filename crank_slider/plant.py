@@ -44,6 +44,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from numpy.typing import ArrayLike
 
+    from .integrators import Integrator
     from .params import EngineParameters
 
 __all__ = ["CrankSlider", "DynamicsSolution", "AssemblyError", "StationKinematics", "STATIONS"]
@@ -699,8 +700,10 @@ class CrankSlider:
     n_output_modes = 4
 
     @property
-    def default_integrator(self) -> tuple[str, float]:
-        """(solve_ivp method, rtol) that :func:`~crank_slider.simulate.simulate` uses by default.
+    def default_integrator(self) -> tuple[str | Integrator, float]:
+        """(method, rtol) that :func:`~crank_slider.simulate.simulate` uses by default: a
+        ``solve_ivp`` method name (the full elastic plant) or an integrator of
+        :mod:`crank_slider.integrators` (the rigid and the reduced plants).
 
         Rigid plant: DOP853 at rtol 1e-10 (not stiff; explicit high order was
         cheapest in right-hand sides per revolution), since issue 12 as
