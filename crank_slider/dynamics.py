@@ -181,7 +181,9 @@ class PlantODE:
             from .full_kernel import FullKernelUnavailable, full_kernel
 
             try:
-                self.full_kernel = full_kernel(plant)
+                # scratch of its own: the kernels release the GIL, and two PlantODEs of one
+                # plant may run in two threads
+                self.full_kernel = full_kernel(plant).copy()
             except FullKernelUnavailable as exc:
                 self.full_kernel_reason = exc.reason
             else:

@@ -606,7 +606,9 @@ class FullKernel:
 
     Notes
     -----
-    The buffers are the plant's scratch: one evaluation at a time (as ``plant.data``).
+    The buffers hold the scratch of the kernel calls: one evaluation at a time per
+    object. :func:`full_kernel` keeps one per plant as a template; callers that may run
+    concurrently (each PlantODE, each signals call) work on a :meth:`copy`.
     """
 
     def __init__(self, plant: CrankSlider) -> None:
@@ -647,14 +649,35 @@ class FullKernel:
             view[...] = a
             views.append(view)
         self.fb, self.ib, self.hdr = fb, ib, hdr
-        self.tree = TreeArrays(*views[:_N_TREE])
-        self.work = TreeWork(*views[_N_TREE:_X0])
-        self._a_inv = views[_X0 + 9]
+        self._set_views()
         self.nj = nj
         self.ny = 2 * nj + N_WORKS
         self.i_piston = int(tr.ints[4])
         self._rhs = k["full_rhs"]
         self._jac = k["full_jac"]
+
+    def _set_views(self) -> None:
+        """tree, work and the inverse-mass scratch as views of this kernel's buffers."""
+        views = []
+        for r, (_, kind, ndim) in enumerate(_TREE_LAYOUT + _WORK_LAYOUT + _EXTRA_LAYOUT):
+            buf = self.fb if kind == "f" else self.ib
+            shape = tuple(int(x) for x in self.hdr[r, 1:1 + ndim])
+            o = int(self.hdr[r, 0])
+            views.append(buf[o:o + int(np.prod(shape, dtype=np.int64))].reshape(shape))
+        self.tree = TreeArrays(*views[:_N_TREE])
+        self.work = TreeWork(*views[_N_TREE:_X0])
+        self._a_inv = views[_X0 + 9]
+
+    def copy(self) -> FullKernel:
+        """The same kernel with scratch of its own (the buffers copied, ~0.1 ms): the
+        kernels release the GIL and write their scratch into the buffers, so each
+        caller that may run beside another (a PlantODE, a signals call; threads, a
+        threaded Dask worker) takes its own copy."""
+        new = object.__new__(FullKernel)
+        new.__dict__.update(self.__dict__)
+        new.fb, new.ib = self.fb.copy(), self.ib.copy()
+        new._set_views()
+        return new
 
     # ------------------------------------------------------------- calls
     def rhs_into(self, cf: CompiledForcing, t: float, y: np.ndarray, dy: np.ndarray) -> int:

@@ -907,7 +907,7 @@ def _full_kernel_signals(plant, forcing, compiled, t, qs, vs) -> dict | None:
     from .reduced_kernel import _compiled_forcing
 
     try:
-        kern = full_kernel(plant)
+        kern = full_kernel(plant).copy()  # scratch of its own (threads)
         cf = compiled if compiled is not None else _compiled_forcing(plant, forcing)
     except (FullKernelUnavailable, fk.ForcingNotCompilable):
         return None

@@ -160,3 +160,42 @@ def test_python_forcing_keeps_the_pinocchio_path(plant):
     assert PlantODE(rigid, Forcing(None, 0.0, 0.0, False)).full_kernel is None
     with pytest.raises(FullKernelUnavailable, match="full lumped elastic"):
         full_kernel(rigid)
+
+
+def test_two_plant_odes_of_one_plant_in_two_threads(plant):
+    # The compiled kernels release the GIL and write their scratch into the
+    # kernel's buffers: two PlantODEs of one plant (two threads, a threaded Dask
+    # worker) must not share them. Each thread's right-hand sides must equal,
+    # bit for bit, what the same PlantODE computed alone before (the same code
+    # on the same inputs: any difference is another thread's scratch). Before
+    # the per-PlantODE copy this failed within a few hundred calls (spurious
+    # "singular mass or closure matrix").
+    import threading
+
+    f = _forcing(plant, 10.0)
+    odes = [PlantODE(plant, f), PlantODE(plant, f)]
+    assert all(o.full_kernel is not None for o in odes)
+    assert odes[0].full_kernel.fb is not odes[1].full_kernel.fb
+    ys = []
+    for i, th in enumerate((0.5, 2.5)):
+        q, v = _state(plant, th, seed=40 + i)
+        ys.append(np.concatenate([q, v, np.zeros(9)]))
+    ref = [odes[i](0.01, ys[i]) for i in range(2)]
+    bad = [0, 0]
+    errors: list[BaseException] = []
+
+    def work(i):
+        try:
+            for _ in range(1500):
+                if not np.array_equal(odes[i](0.01, ys[i]), ref[i]):
+                    bad[i] += 1
+        except BaseException as exc:  # noqa: BLE001 - reported below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=work, args=(i,)) for i in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors, errors
+    assert bad == [0, 0]
