@@ -233,6 +233,8 @@ def test_terminal_event_in_the_compiled_loop_is_scipys(rigid):
     mine.terminal = True
     r2 = simulate(rigid, (0.0, t_end), theta_dot0=W, load=31.0, events=mine)
     assert r2.status == 1 and r2.t_events[0][0] == pytest.approx(r.t_events[0][0], abs=1e-14)
+    # and against scipy's run itself (the independent reference; same bound as above)
+    assert r2.t_events[0][0] == pytest.approx(ref.t_events[0][0], abs=1e-9 / W)
 
 
 def test_budget_and_stall_in_the_compiled_loop(rigid):
