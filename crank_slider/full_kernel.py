@@ -641,23 +641,18 @@ class FullKernel:
             sizes[kind] += a.size
         fb = np.zeros(max(sizes["f"], 1))
         ib = np.zeros(max(sizes["i"], 1), dtype=np.int64)
-        views = []
-        for r, (a, kind) in enumerate(zip(arrays, kinds, strict=True)):
-            buf = fb if kind == "f" else ib
-            o = int(hdr[r, 0])
-            view = buf[o:o + a.size].reshape(a.shape)
-            view[...] = a
-            views.append(view)
         self.fb, self.ib, self.hdr = fb, ib, hdr
-        self._set_views()
+        for view, a in zip(self._set_views(), arrays, strict=True):
+            view[...] = a
         self.nj = nj
         self.ny = 2 * nj + N_WORKS
         self.i_piston = int(tr.ints[4])
         self._rhs = k["full_rhs"]
         self._jac = k["full_jac"]
 
-    def _set_views(self) -> None:
-        """tree, work and the inverse-mass scratch as views of this kernel's buffers."""
+    def _set_views(self) -> list[np.ndarray]:
+        """tree, work and the inverse-mass scratch as views of this kernel's buffers; returns
+        every array's view (the layouts' order)."""
         views = []
         for r, (_, kind, ndim) in enumerate(_TREE_LAYOUT + _WORK_LAYOUT + _EXTRA_LAYOUT):
             buf = self.fb if kind == "f" else self.ib
@@ -667,6 +662,7 @@ class FullKernel:
         self.tree = TreeArrays(*views[:_N_TREE])
         self.work = TreeWork(*views[_N_TREE:_X0])
         self._a_inv = views[_X0 + 9]
+        return views
 
     def copy(self) -> FullKernel:
         """The same kernel with scratch of its own (the buffers copied, ~0.1 ms): the
