@@ -46,7 +46,9 @@ def compile_functions(functions: Iterable[Callable], *, overrides: dict[str, Any
         cannot be imported.
     """
     try:
-        import numba
+        from ._numba_cache import import_numba
+
+        numba = import_numba()
     except ImportError:
         return None
     functions = list(functions)

@@ -197,7 +197,9 @@ def compiled_kernel():
     if not _TRIED:
         _TRIED = True
         try:
-            import numba
+            from ._numba_cache import import_numba
+
+            numba = import_numba()
         except ImportError:  # pragma: no cover - numba is a dependency
             return None
         _COMPILED = numba.njit(cache=True, nogil=True)(_stations_kernel)

@@ -381,11 +381,12 @@ def kernels() -> dict | None:
     global _COMPILED, _NUMBA_ERROR
     if _COMPILED is None and _NUMBA_ERROR is None:
         try:
-            import numba  # noqa: F401
+            from ._numba_cache import import_numba
+
+            numba = import_numba()
         except ImportError as exc:
             _NUMBA_ERROR = str(exc)
             return None
-        import numba
 
         search = numba.njit(cache=True, nogil=True, inline="always")(_search_right)
         maximum = numba.njit(cache=True, nogil=True, inline="always")(_float_maximum)

@@ -530,8 +530,9 @@ def _compile_copy(f, overrides: dict, suffix: str):
     """``f`` compiled with numba in a copy of its globals where ``overrides`` stand for
     the names it calls, under a qualified name of its own (numba's disk cache keys
     on the qualified name: the copy must not load the original's machine code)."""
-    import numba
+    from ._numba_cache import import_numba
 
+    numba = import_numba()
     scope = dict(f.__globals__)
     scope.update(overrides)
     g = types.FunctionType(f.__code__, scope, f.__name__ + suffix, f.__defaults__,

@@ -45,7 +45,9 @@ KIND_REVOLUTE = 0
 KIND_PRISMATIC = 1
 
 try:  # numba is a dependency; the plain-Python fallback keeps the module importable
-    import numba as _numba
+    from ._numba_cache import import_numba
+
+    _numba = import_numba()
 
     # fast-math without the no-NaN / no-Inf assumptions: a non-finite state must stay
     # detectable; error_model "numpy" spares the division-by-zero checks

@@ -25,9 +25,18 @@ the gravity torque (N m) on the crank throw.
 from __future__ import annotations
 
 import math
+import os
 import types
 
 import numpy as np
+
+from crank_slider import _numba_cache
+
+# observer's kernels call each other across files and call the plant's
+# formulas: their disk-cache entries are stamped with both packages' sources
+_numba_cache.register_package(os.path.dirname(os.path.abspath(__file__)),
+                              os.path.dirname(os.path.abspath(_numba_cache.__file__)))
+_import_numba = _numba_cache.import_numba
 
 __all__ = ["nominal_rhs", "compiled", "numba_available", "P_HEADER"]
 
@@ -113,7 +122,7 @@ def compiled() -> dict | None:
         _COMPILED = None  # a module registered more kernels since: compile them too
     if _COMPILED is None and _ERROR is None:
         try:
-            import numba
+            numba = _import_numba()
         except ImportError as exc:  # pragma: no cover - numba is a dependency
             _ERROR = str(exc)
             return None
