@@ -225,6 +225,9 @@ class SimulationResult:
         return ax
 
 
+RTOL_RANGE = (1e-13, 0.1)  # accepted rtol of simulate: round-off floor .. no step control
+
+
 def _check_float(name: str, value, *, positive=False, nonzero=False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
         raise SimulationError(f"{name} must be a number, got {value!r}")
@@ -344,8 +347,9 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
         ``reduction="modal"``: fixed-step RK4, see there).
     rtol, atol, **options
         Tolerances and options of the integrator (``**options`` go to
-        ``solve_ivp`` when ``method`` is a name). ``atol`` defaults to
-        ``rtol`` times the state's scale, 1e-3 rad or m.
+        ``solve_ivp`` when ``method`` is a name). ``rtol`` between 1e-13 and
+        0.1 (``RTOL_RANGE``). ``atol`` defaults to ``rtol`` times the state's
+        scale, 1e-3 rad or m.
     project_every_deg : float, optional
         Crank angle between projections onto the closures (and solver
         restarts), degrees at the initial speed. Default: the plant's
@@ -416,6 +420,12 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
             options = {"project_tol": step_tol, **options}
     method = default_method if method is None else method
     rtol = _check_float("rtol", default_rtol if rtol is None else rtol, positive=True)
+    if not RTOL_RANGE[0] <= rtol <= RTOL_RANGE[1]:
+        # below ~100 eps the error estimates are round-off (scipy floors rtol there with a
+        # warning; the compiled loops would run on at the precision limit); above 0.1 no
+        # step control is left
+        raise SimulationError(f"rtol must be between {RTOL_RANGE[0]:g} and {RTOL_RANGE[1]:g} "
+                              f"(relative tolerance of the integrator), got {rtol!r}")
     output_step_deg = _check_float("output_step_deg", output_step_deg, positive=True)
     if project_every_deg is None:
         project_every_deg = plant.default_projection_deg

@@ -217,6 +217,10 @@ def test_result_table_save_load(tmp_path, firing_run):
         ({"theta_dot0": 0.0}, "theta_dot0"),
         ({"theta_dot0": float("nan")}, "theta_dot0"),
         ({"theta_dot0": 73.3, "rtol": -1.0}, "rtol"),
+        # below the round-off floor (scipy would floor it at 100 eps and warn) and
+        # above any step control: the field and the range are named
+        ({"theta_dot0": 73.3, "rtol": 1e-16}, r"rtol must be between 1e-13 and 0\.1"),
+        ({"theta_dot0": 73.3, "rtol": 0.5}, r"rtol must be between 1e-13 and 0\.1"),
         ({"theta_dot0": 73.3, "load": "heavy"}, "load"),
         ({"theta_dot0": 73.3, "gas": "petrol"}, "gas"),
     ],
