@@ -22,7 +22,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 __all__ = ["Integrator", "Segment", "SolveIvp", "FixedStepRK4", "CompiledRK4", "as_integrator",
-           "CompiledDOP853"]
+           "CompiledDOP853", "CompiledRadau"]
 
 
 @dataclass
@@ -692,6 +692,98 @@ class _Hermite:
         return out.T
 
 
+class _StepEvents:
+    """``solve_ivp``'s event handling on the steps of a compiled loop (CompiledDOP853,
+    CompiledRadau): scipy's own ``prepare_events``, ``find_active_events`` and
+    ``handle_events`` on each step's dense output, with the event values at the step
+    ends vectorised for an event with a ``linear`` attribute (:func:`_event_values`).
+
+    Terminal events with a linear form become the loop's stop rows (:attr:`stop`: it
+    pauses after the step where one changes sign); with any other terminal event the
+    loop runs in batches of 4 steps (:meth:`batch`). :attr:`hit` holds (t, step's
+    dense output) of the terminal zero that ended the run, if any."""
+
+    def __init__(self, events, t_a: float, y0: np.ndarray, holder) -> None:
+        from scipy.integrate._ivp.ivp import prepare_events
+
+        events = list(events)
+        self.n_user = len(events)
+        self.t_ev: list[list[float]] = [[] for _ in events]
+        self.y_ev: list[list[np.ndarray]] = [[] for _ in events]
+        self.stop = None
+        self.hit: list = []
+        self._holder = holder
+        self.events = events
+        self._term, self._lin = [], []
+        if not events:
+            return
+        events, self.max_events, self.direction = prepare_events(events)
+        self.events = events
+        self.count = np.zeros(len(events))
+        self.g_last = np.array([float(_event_values(ev, np.array([t_a]), y0[None, :],
+                                                    holder)[0]) for ev in events])
+        n = y0.size
+        term = [i for i in range(len(events)) if np.isfinite(self.max_events[i])]
+        lin = [i for i in term if getattr(events[i], "linear", None) is not None]
+        self._term, self._lin = term, lin
+        if lin:
+            rows = np.zeros((len(lin), n))
+            for r, i in enumerate(lin):
+                idx, wts, _ = events[i].linear
+                np.add.at(rows[r], np.asarray(idx), np.asarray(wts, dtype=float))
+            self.stop = (rows, np.array([float(events[i].linear[2]) for i in lin]),
+                         self.direction[lin])
+        self.only_stops = len(lin) == len(events)
+
+    def batch(self, default: int) -> int:
+        """Steps per kernel call: 4 where a terminal event is not a stop row, else default."""
+        return 4 if self.events and len(self._term) > len(self._lin) else default
+
+    def on_batch(self, ts_b, yold_b, y_b, dense, paused: bool) -> bool:
+        """solve_ivp's event handling on one kernel call's steps (ts_b (m + 1,) from the
+        previous step end, their start states yold_b (m, n), the end state y_b, ``dense()``
+        their dense output with ``.step(j)``), in order; True where a terminal event
+        ends the run. Where every event is a stop row, a batch the loop did not pause
+        has no sign change (the loop applied find_active_events' test)."""
+        from scipy.integrate._ivp.ivp import find_active_events, handle_events
+
+        events, holder, g_last = self.events, self._holder, self.g_last
+        if self.only_stops and not paused:
+            g_last[:] = [float(_event_values(ev, ts_b[-1:], y_b[None, :], holder)[0])
+                         for ev in events]
+            return False
+        ends = np.vstack([yold_b[1:], y_b[None, :]])
+        gs = np.array([_event_values(ev, ts_b[1:], ends, holder) for ev in events])
+        gs = np.hstack([g_last[:, None], gs])  # (ne, m + 1)
+        g_last[:] = gs[:, -1]
+        up = (gs[:, :-1] <= 0) & (gs[:, 1:] >= 0)
+        down = (gs[:, :-1] >= 0) & (gs[:, 1:] <= 0)
+        d = self.direction[:, None]
+        mask = (up & (d > 0)) | (down & (d < 0)) | ((up | down) & (d == 0))
+        cand = np.flatnonzero(mask.any(axis=0))
+        if not cand.size:
+            return False
+        batch = dense()
+        for j in cand:
+            active = find_active_events(gs[:, j], gs[:, j + 1], self.direction)
+            step = batch.step(j)
+            self.count[active] += 1
+            idx, roots, terminate = handle_events(step, events, active, self.count,
+                                                  self.max_events, ts_b[j], ts_b[j + 1])
+            for e, te in zip(idx, roots, strict=True):
+                self.t_ev[e].append(float(te))
+                self.y_ev[e].append(step(te))
+            if terminate:
+                self.hit.append((float(roots[-1]), step))
+                return True
+        return False
+
+    def found(self, n: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """(t_events, y_events) as Segment holds them: per event (k,) and (k, n)."""
+        return ([np.array(x) for x in self.t_ev],
+                [np.array(x).reshape(-1, n) for x in self.y_ev])
+
+
 def as_integrator(method, options: dict) -> Integrator:
     """An :class:`Integrator` from ``simulate``'s ``method`` argument (a name or an object)."""
     if isinstance(method, str):
@@ -773,8 +865,6 @@ class CompiledDOP853(_CompiledKernelCache):
     def integrate(self, ode, t_span, y0, *, rtol, atol, events=()) -> Segment:
         import time
 
-        from scipy.integrate._ivp.ivp import find_active_events, handle_events, prepare_events
-
         from .dop853_kernel import STATUS_BUDGET, STATUS_FINISHED, STATUS_SINGULAR
         from .dynamics import BudgetExceeded
 
@@ -791,67 +881,19 @@ class CompiledDOP853(_CompiledKernelCache):
         if last is not None and last[0] is ode and abs(last[1] - t_a) <= 1e-12 * max(1.0,
                                                                                     abs(t_a)):
             first = min(last[2], t_b - t_a)
-        events = list(events)
-        t_ev: list[list[float]] = [[] for _ in events]
-        y_ev: list[list[np.ndarray]] = [[] for _ in events]
-        stop, on_batch, hit = None, None, []
-        if events:
-            events, max_events, direction = prepare_events(events)
-            count = np.zeros(len(events))
-            g_last = np.array([float(_event_values(ev, np.array([t_a]), y0[None, :], rk)[0])
-                               for ev in events])
-            # terminal events with a linear form pause the compiled loop after the
-            # step where they change sign; any other terminal event: batches of 4 steps
-            term = [i for i in range(len(events)) if np.isfinite(max_events[i])]
-            lin = [i for i in term if getattr(events[i], "linear", None) is not None]
-            if lin:
-                rows = np.zeros((len(lin), n))
-                for r, i in enumerate(lin):
-                    idx, wts, _ = events[i].linear
-                    np.add.at(rows[r], np.asarray(idx), np.asarray(wts, dtype=float))
-                stop = (rows, np.array([float(events[i].linear[2]) for i in lin]),
-                        direction[lin])
-
-            only_stops = len(lin) == len(events)
-
+        evs = _StepEvents(events, t_a, y0, rk)
+        on_batch = None
+        if evs.events:
             def on_batch(ts_b, yold_b, fd_b, y_b, paused):
-                # solve_ivp's event handling on this batch's steps, in order; where
-                # every event is a stop event of the loop, a batch it did not pause
-                # has no sign change (the loop applied find_active_events' test)
-                if only_stops and not paused:
-                    g_last[:] = [float(_event_values(ev, ts_b[-1:], y_b[None, :], rk)[0])
-                                 for ev in events]
-                    return False
-                ends = np.vstack([yold_b[1:], y_b[None, :]])
-                gs = np.array([_event_values(ev, ts_b[1:], ends, rk) for ev in events])
-                gs = np.hstack([g_last[:, None], gs])  # (ne, m + 1)
-                g_last[:] = gs[:, -1]
-                up = (gs[:, :-1] <= 0) & (gs[:, 1:] >= 0)
-                down = (gs[:, :-1] >= 0) & (gs[:, 1:] <= 0)
-                d = direction[:, None]
-                mask = (up & (d > 0)) | (down & (d < 0)) | ((up | down) & (d == 0))
-                batch = rk.dense(ts_b, yold_b, fd_b)
-                for j in np.flatnonzero(mask.any(axis=0)):
-                    active = find_active_events(gs[:, j], gs[:, j + 1], direction)
-                    step = batch.step(j)
-                    count[active] += 1
-                    idx, roots, terminate = handle_events(step, events, active, count,
-                                                          max_events, ts_b[j], ts_b[j + 1])
-                    for e, te in zip(idx, roots, strict=True):
-                        t_ev[e].append(float(te))
-                        y_ev[e].append(step(te))
-                    if terminate:
-                        hit.append((float(roots[-1]), step))
-                        return True
-                return False
+                return evs.on_batch(ts_b, yold_b, y_b, lambda: rk.dense(ts_b, yold_b, fd_b),
+                                    paused)
 
         cap = np.inf if ode.max_nfev is None else ode.max_nfev - ode.nfev
-        batch = 4 if events and len(term) > len(lin) else 512
         status, ts, yold, fd, y_end, nfev = rk.run(t_a, t_b, y0, rtol, atol, first,
-                                                   max_nfev=cap, max_steps=batch, stop=stop,
-                                                   on_batch=on_batch)
+                                                   max_nfev=cap, max_steps=evs.batch(512),
+                                                   stop=evs.stop, on_batch=on_batch)
         ode.nfev += nfev
-        if status == STATUS_BUDGET and not hit:
+        if status == STATUS_BUDGET and not evs.hit:
             self._last = None
             raise BudgetExceeded(f"{ode.nfev} right-hand sides done, the next step would pass "
                                  f"the budget max_nfev = {ode.max_nfev}, at t = {ts[-1]:.6g} s")
@@ -860,10 +902,9 @@ class CompiledDOP853(_CompiledKernelCache):
                                  f"{ode.max_wall_time:.3g} s at t = {ts[-1]:.6g} s")
         m = ts.size - 1
         sol = rk.dense(ts, yold, fd) if m else None
-        t_evs = [np.array(x) for x in t_ev]
-        y_evs = [np.array(x).reshape(-1, n) for x in y_ev]
-        if hit:
-            te, step = hit[0]
+        t_evs, y_evs = evs.found(n)
+        if evs.hit:
+            te, step = evs.hit[0]
             self._last = None
             return Segment(te, step(te), sol, 1, "A termination event occurred.", t_evs, y_evs)
         if status != STATUS_FINISHED:
@@ -879,3 +920,214 @@ class CompiledDOP853(_CompiledKernelCache):
         return Segment(t_b, y_end.copy(), sol, 0,
                        "The solver successfully reached the end of the integration interval.",
                        t_evs, y_evs)
+
+
+class CompiledRadau(_CompiledKernelCache):
+    """scipy's Radau IIA with its step loop compiled: the full lumped elastic plant's default.
+
+    The run of :class:`SolveIvp` ``("Radau", project_tol=...)`` (modal Jacobian,
+    carry_step on): each chunk is one call of
+    :func:`crank_slider.radau_kernel.radau_run` (numba) - scipy's Radau step for
+    step: its tableau and constants imported from ``scipy.integrate._ivp.radau``,
+    initial-step selection, simplified Newton iteration, error estimate,
+    step-size control, Jacobian refresh and dense output - on the PlantODE's own
+    copy of the compiled full-plant kernel
+    (:attr:`~crank_slider.dynamics.PlantODE.full_kernel`:
+    :func:`~crank_slider.full_kernel.full_rhs` and the modal Jacobian
+    :func:`~crank_slider.full_kernel.full_jac`; two runs in two threads share no
+    scratch). The Newton systems are solved through the second-order structure
+    of the modal Jacobian (52 x 52 LU instead of 113 x 113; the same solutions
+    to rounding, see :mod:`crank_slider.radau_kernel`). A chunk that continues
+    the previous one starts with its last step, as :class:`SolveIvp` does.
+
+    Step projection (``project_tol``, m): after an accepted step whose closure
+    error exceeds it, the state is projected onto the closures
+    (:meth:`~crank_slider.dynamics.PlantODE.project_if_off`) and ``f``
+    refreshed there, as ``SolveIvp(project_tol=...)`` does; not after a chunk's
+    last step (``simulate`` projects at every chunk's end anyway).
+
+    Events as :class:`CompiledDOP853` handles them (scipy's own event
+    functions on each step's dense output; terminal events with a ``linear``
+    form, such as :mod:`crank_slider.events`' and simulate's stall guard, pause
+    the loop after their sign change; other terminal events run it in batches of
+    4 steps). Budgets: ``max_nfev`` is checked before every right-hand side in the
+    loop, ``max_wall_time`` after each kernel call (at most 256 steps). Where the
+    plant is not the full lumped elastic plant, the forcing does not compile (a
+    user gas model or load function), the PlantODE has no full kernel or numba is
+    missing, a chunk runs on ``SolveIvp("Radau", project_tol=...)`` instead
+    (:attr:`fallback_reason`; ``simulate``'s ``stats["compiled"]`` and
+    ``stats["compiled_fallback"]``).
+
+    Parameters
+    ----------
+    project_tol : float or None
+        Closure error in m above which a step's state is projected, in (0, 1e-3);
+        None: no step projection. :attr:`CrankSlider.default_integrator` passes
+        :attr:`CrankSlider.default_step_projection_tol` (3e-10 m).
+
+    Attributes
+    ----------
+    last_counts : dict
+        Of the last compiled chunk: nfev, njev, nlu, steps, rejected, nproj.
+    """
+
+    name = "Radau"
+
+    def __init__(self, project_tol: float | None = None) -> None:
+        self._python = SolveIvp("Radau", project_tol=project_tol)  # checks project_tol
+        self.project_tol = project_tol
+        self.fallback_reason: str | None = None
+        self._last: tuple[Any, float, float] | None = None
+        self.last_counts: dict = {}
+
+    def __repr__(self) -> str:
+        extra = "" if self.project_tol is None else f"project_tol={self.project_tol:g}"
+        return f"CompiledRadau({extra})"
+
+    _cache_name = "_compiled_radau"
+
+    def _unsuitable(self, plant) -> str | None:
+        if not getattr(plant, "elastic", False) or getattr(plant, "basis", None) is not None:
+            return "not the full lumped elastic plant"
+        return None
+
+    @staticmethod
+    def _kernels():
+        from .radau_kernel import kernels
+
+        return kernels()
+
+    def _make_kernel(self, ode):
+        from . import force_kernels as fk
+        from .radau_kernel import RadauKernel
+
+        if getattr(ode, "full_kernel", None) is None:
+            reason = getattr(ode, "full_kernel_reason", None) or "no full kernel"
+            if getattr(ode, "compiled_reason", None) is not None:
+                raise fk.ForcingNotCompilable(ode.compiled_reason)
+            raise _NoKernel(reason)
+        return RadauKernel(ode)
+
+    def kernel(self, ode):
+        """The compiled Radau kernel of ``ode`` (made once per PlantODE), or None with
+        :attr:`fallback_reason` set."""
+        import time
+
+        fresh = self._cache_name not in ode.__dict__
+        t0 = time.perf_counter()
+        try:
+            return super().kernel(ode)
+        except _NoKernel as exc:
+            ode.__dict__[self._cache_name] = (None, exc.reason)
+            self.fallback_reason = exc.reason
+            return None
+        finally:
+            # numba's compilation (once per machine) or cache load is not the run's time:
+            # the wall-clock budget moves by it
+            if fresh and getattr(ode, "_deadline", None) is not None:
+                ode._deadline += time.perf_counter() - t0
+
+    def integrate(self, ode, t_span, y0, *, rtol, atol, events=()) -> Segment:
+        import time
+
+        from .dynamics import BudgetExceeded
+        from .radau_kernel import (
+            STATUS_BUDGET,
+            STATUS_FINISHED,
+            STATUS_SINGULAR,
+            STATUS_TOO_SMALL,
+        )
+
+        rk = self.kernel(ode)
+        if rk is None:
+            _chunk_counts(ode)[1] += 1
+            return self._python.integrate(ode, t_span, y0, rtol=rtol, atol=atol, events=events)
+        _chunk_counts(ode)[0] += 1
+        t_a, t_b = float(t_span[0]), float(t_span[1])
+        y0 = np.asarray(y0, dtype=float)
+        n = y0.size
+        last = self._last
+        first = None
+        if last is not None and last[0] is ode and abs(last[1] - t_a) <= 1e-12 * max(1.0,
+                                                                                    abs(t_a)):
+            first = min(last[2], t_b - t_a)
+        evs = _StepEvents(events, t_a, y0, rk)
+        deadline = ode._deadline
+        over = []
+
+        def on_batch(ts_b, yold_b, y_b, dense, paused):
+            if evs.events and evs.on_batch(ts_b, yold_b, y_b, dense, paused):
+                return True
+            if deadline is not None and time.perf_counter() > deadline:
+                over.append(float(ts_b[-1]))
+                return True
+            return False
+
+        tol = self.project_tol
+
+        def projector(y):
+            return ode.project_if_off(y, tol)
+
+        cap = np.inf if ode.max_nfev is None else ode.max_nfev - ode.nfev
+        status, ts, yold, qd, y_end, counts = rk.run(
+            t_a, t_b, y0, rtol, atol, first, max_nfev=cap, max_steps=evs.batch(256),
+            stop=evs.stop, on_batch=on_batch, proj_tol=0.0 if tol is None else float(tol),
+            projector=projector)
+        self.last_counts = counts
+        tot = ode.__dict__.setdefault("_radau_counts", {"steps": 0, "rejected": 0})
+        tot["steps"] += counts["steps"]
+        tot["rejected"] += counts["rejected"]
+        ode.nfev += counts["nfev"]
+        ode.njev += counts["njev"]
+        if (status == STATUS_BUDGET and not evs.hit) or over:
+            self._last = None
+            if over:
+                raise BudgetExceeded(f"wall time above the budget max_wall_time = "
+                                     f"{ode.max_wall_time:.3g} s at t = {over[0]:.6g} s")
+            raise BudgetExceeded(f"{ode.nfev} right-hand sides done, the next one would pass "
+                                 f"the budget max_nfev = {ode.max_nfev}, at t = {ts[-1]:.6g} s")
+        m = ts.size - 1
+        sol = rk.dense(ts, yold, qd) if m else None
+        t_evs, y_evs = evs.found(n)
+        seg_counts = dict(njev=counts["njev"], nlu=counts["nlu"], nproj=counts["nproj"])
+        if evs.hit:
+            te, step = evs.hit[0]
+            self._last = None
+            return Segment(te, step(te), sol, 1, "A termination event occurred.", t_evs, y_evs,
+                           **seg_counts)
+        if status != STATUS_FINISHED:
+            self._last = None
+            if status == STATUS_SINGULAR:
+                msg = f"singular mass or closure matrix near t = {ts[-1]:.6g} s"
+            elif status == STATUS_TOO_SMALL:
+                msg = ("Required step size is less than spacing between numbers "
+                       f"(t = {ts[-1]:.6g} s; a non-finite right-hand side?).")
+            else:  # pragma: no cover - every status is handled above
+                msg = f"compiled Radau stopped with status {status}"
+            return Segment(float(ts[-1]), y_end.copy(), sol, -1, msg, t_evs, y_evs,
+                           **seg_counts)
+        # as SolveIvp: the last step ends at t_b (clipped); the one before it is the
+        # solver's own choice when there are several
+        h = float(ts[-1] - ts[-2]) if ts.size < 3 else float(max(ts[-1] - ts[-2],
+                                                                  ts[-2] - ts[-3]))
+        self._last = (ode, float(ts[-1]), h)
+        return Segment(t_b, y_end.copy(), sol, 0,
+                       "The solver successfully reached the end of the integration interval.",
+                       t_evs, y_evs, **seg_counts)
+
+    def run_info(self, ode) -> dict:
+        """:meth:`_CompiledKernelCache.run_info` plus the compiled chunks' accepted
+        ``steps`` and ``rejected`` step attempts (0 where none compiled)."""
+        out = super().run_info(ode)
+        tot = ode.__dict__.get("_radau_counts", {})
+        out["steps"] = tot.get("steps", 0)
+        out["rejected"] = tot.get("rejected", 0)
+        return out
+
+
+class _NoKernel(RuntimeError):
+    """CompiledRadau: the PlantODE has no full kernel, for a reason other than its forcing."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
