@@ -701,9 +701,10 @@ class CrankSlider:
 
     @property
     def default_integrator(self) -> tuple[str | Integrator, float]:
-        """(method, rtol) that :func:`~crank_slider.simulate.simulate` uses by default: a
-        ``solve_ivp`` method name (the full elastic plant) or an integrator of
-        :mod:`crank_slider.integrators` (the rigid and the reduced plants).
+        """(method, rtol) that :func:`~crank_slider.simulate.simulate` uses by default: an
+        integrator of :mod:`crank_slider.integrators` (``CompiledRadau`` for the full
+        elastic plant, ``CompiledDOP853`` for the rigid one, ``CompiledRK4`` for a
+        reduced one).
 
         Rigid plant: DOP853 at rtol 1e-10 (not stiff; explicit high order was
         cheapest in right-hand sides per revolution), since issue 12 as
@@ -740,8 +741,19 @@ class CrankSlider:
         (:mod:`crank_slider.full_kernel`: CRBA, tree-sparse LTL factorisation
         and the closures' 6-row Schur solve; ``PlantODE.full_kernel``), else
         Pinocchio's ``constraintDynamics``. scipy's Radau itself (its Python,
-        LU factorisations and solves) is then about half of a run's time
-        (``benchmarks/bench_realtime.py --full-only``). A reduced plant
+        LU factorisations and solves) was then about half of a run's time
+        (``benchmarks/bench_realtime.py --full-only``); since issue 12 the default
+        is :class:`~crank_slider.integrators.CompiledRadau`: the same Radau
+        (scipy's constants, step control, Newton iteration, error estimate and
+        dense output; step carried across chunks, step projection at
+        :attr:`default_step_projection_tol`) with its step loop compiled (numba)
+        on that kernel and its Newton systems solved as 52 x 52 by the modal
+        Jacobian's second-order structure (:mod:`crank_slider.radau_kernel`);
+        one firing cycle at 1432 rpm: 5.7 k right-hand sides, q1..q4 within
+        3e-5 of their amplitude of scipy's run on the same plant. Where the
+        forcing does not compile (``PlantODE.full_kernel`` is None) a chunk
+        runs on ``SolveIvp("Radau", project_tol=...)``, as does
+        ``method="Radau"``; ``simulate``'s ``stats["compiled"]`` says which. A reduced plant
         (``reduction="modal"``) is not stiff: fixed-step RK4 compiled
         (:class:`~crank_slider.integrators.CompiledRK4`: the steps and the output
         signals in numba where the forcing compiles, else
@@ -778,7 +790,11 @@ class CrankSlider:
             # scipy's DOP853 step for step, its steps and right-hand sides compiled
             # where the forcing compiles (SolveIvp("DOP853") chunk by chunk otherwise)
             return CompiledDOP853(), 1e-10
-        return "Radau", 1e-4
+        from .integrators import CompiledRadau
+
+        # scipy's Radau step for step with its step loop compiled on full_kernel where
+        # the forcing compiles (SolveIvp("Radau") chunk by chunk otherwise)
+        return CompiledRadau(project_tol=self.default_step_projection_tol), 1e-4
 
     #: omega_max * step of the reduced plant's default RK4 (stability limit 2.83)
     REDUCED_OMEGA_STEP = 2.0

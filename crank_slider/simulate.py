@@ -11,7 +11,9 @@ largest closure residual seen at the output samples is reported.
 Integrator (rigid plant): DOP853, explicit 8th order. The rigid mechanism is
 not stiff; measured on these machines it needed fewer right-hand sides at
 rtol 1e-10 than Radau or BDF, which also damp oscillations numerically
-(CONVENTIONS.md). Elastic plant: Radau with the modal Jacobian (see
+(CONVENTIONS.md). Full elastic plant: Radau with the modal Jacobian, its step
+loop compiled (:class:`~crank_slider.integrators.CompiledRadau`; ``solve_ivp``
+options passed to ``simulate`` select scipy's Radau instead; see
 :attr:`CrankSlider.default_integrator`). Any ``solve_ivp`` method, or any
 object with the :class:`~crank_slider.integrators.Integrator` interface, can
 be passed as ``method``: the right-hand side and its Jacobian are
@@ -410,6 +412,10 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
     theta0 = _check_float("theta0", theta0)
     theta_dot0 = _check_float("theta_dot0", theta_dot0, nonzero=True)
     default_method, default_rtol = plant.default_integrator
+    if method is None and options and getattr(default_method, "name", None) == "Radau":
+        # solve_ivp options (first_step, max_step, ...) are for scipy's Radau: the full
+        # plant's default then runs as before CompiledRadau, with its step projection
+        default_method = "Radau"
     if method is None and isinstance(default_method, str):
         step_tol = getattr(plant, "default_step_projection_tol", None)
         if step_tol is not None and default_method == "Radau":
