@@ -265,18 +265,24 @@ def _without_full_kernel():
         fkm.full_kernel = real
 
 
-def _split_run(plant) -> dict:
-    """One default run with the time inside the right-hand sides, the Jacobians and the
-    signals summed (perf_counter and process_time around each call); the rest is
-    scipy's Radau (its Python, LU and solves) and simulate's own Python."""
+def _split_run(plant, **kw) -> dict:
+    """One run (simulate's defaults, ``kw`` changing them) with the time inside the
+    Python-called right-hand sides, the Jacobians, the compiled Radau loop
+    (``RadauKernel.run`` without the projections it calls), the step projections
+    (``PlantODE.project_if_off``) and the signals summed (perf_counter and
+    process_time around each call); the rest is scipy's Radau (its Python, LU and
+    solves: the SolveIvp path) and simulate's own Python."""
     import importlib
 
     from crank_slider.dynamics import PlantODE
+    from crank_slider.radau_kernel import RadauKernel
 
     sim_mod = importlib.import_module("crank_slider.simulate")  # the module, not the function
 
-    spent = {"rhs": [0.0, 0.0], "jac": [0.0, 0.0], "signals": [0.0, 0.0]}
-    originals = (PlantODE.__call__, PlantODE.jac, sim_mod._signals)
+    spent = {"rhs": [0.0, 0.0], "jac": [0.0, 0.0], "signals": [0.0, 0.0],
+             "compiled_radau": [0.0, 0.0], "projection": [0.0, 0.0]}
+    originals = (PlantODE.__call__, PlantODE.jac, sim_mod._signals, RadauKernel.run,
+                 PlantODE.project_if_off)
 
     def timed(fn, key):
         def wrapper(*a, **k):
@@ -291,12 +297,19 @@ def _split_run(plant) -> dict:
     PlantODE.__call__ = timed(originals[0], "rhs")
     PlantODE.jac = timed(originals[1], "jac")
     sim_mod._signals = timed(originals[2], "signals")
+    RadauKernel.run = timed(originals[3], "compiled_radau")
+    PlantODE.project_if_off = timed(originals[4], "projection")
     try:
-        row = _run(plant, 1)
+        row = _run(plant, 1, **kw)
     finally:
-        PlantODE.__call__, PlantODE.jac, sim_mod._signals = originals
+        (PlantODE.__call__, PlantODE.jac, sim_mod._signals, RadauKernel.run,
+         PlantODE.project_if_off) = originals
+    # the projections run inside RadauKernel.run: count them once
+    for i in range(2):
+        spent["compiled_radau"][i] = max(0.0, spent["compiled_radau"][i]
+                                         - spent["projection"][i])
     out = {"wall_s": row["wall_best_s"], "cpu_s": row["cpu_of_best_s"], "nfev": row["nfev"],
-           "njev": row["njev"], "nlu": row["nlu"]}
+           "njev": row["njev"], "nlu": row["nlu"], "method": row["method"]}
     for key, (w, c) in spent.items():
         out[f"{key}_wall_s"], out[f"{key}_cpu_s"] = w, c
     out["radau_and_simulate_python_wall_s"] = row["wall_best_s"] - sum(w for w, _ in
@@ -307,20 +320,65 @@ def _split_run(plant) -> dict:
     return out
 
 
+def _compiled_loop_parts(plant, split: dict, log=print) -> dict:
+    """What the compiled Radau loop of one default run (``split``, from _split_run) spends
+    on right-hand sides and LU pairs: each timed alone (best of 5, one BLAS thread) at a
+    mid-cycle state, times the run's counts; CPU seconds and shares of the loop."""
+    import numpy as np
+    from threadpoolctl import threadpool_limits
+
+    from crank_slider import radau_kernel as rkm
+    from crank_slider.dynamics import Forcing, PlantODE
+    from crank_slider.gas import WiebeDieselPressure
+
+    ode = PlantODE(plant, Forcing(WiebeDieselPressure.for_engine(plant.params),
+                                  plant.params.crankcase_pressure, 0.0, True))
+    rk = rkm.RadauKernel(ode)
+    k = rkm.kernels()
+    q, v = plant.assemble(1.0, W)
+    y = np.concatenate([q, v, np.zeros(9)])
+    dy, st = np.empty(rk.n), np.zeros(rkm.NST)
+    k["_jac"](*rk._args[:3], rk.nj, y, rk.J, rk.Aq, rk.Av, st)
+    with threadpool_limits(limits=1, user_api="blas"):
+        rhs = _best_us(lambda: k["rhs_into"](*rk._args, 0.0, y, dy, st), 1000, 5)
+        lu = _best_us(lambda: k["_factor"](rk.nj, 2e-5, rk.Aq, rk.Av, rk.LUr, rk.pivr, rk.LUc,
+                                           rk.pivc, st), 100, 5)
+    loop = split["compiled_radau_cpu_s"]
+    rhs_s = split["nfev"] * rhs[1] * 1e-6
+    lu_s = split["nlu"] / 2 * lu[1] * 1e-6
+    out = {"rhs_us": rhs, "lu_pair_us": lu, "rhs_cpu_s_est": rhs_s, "lu_cpu_s_est": lu_s,
+           "loop_cpu_s": loop, "rhs_share_of_loop": rhs_s / loop, "lu_share_of_loop": lu_s / loop,
+           "lu_share_of_run": lu_s / split["cpu_s"]}
+    log(f"compiled loop (cpu): rhs {rhs[1]:.1f} us x {split['nfev']} = {rhs_s:.3f} s "
+        f"({100 * rhs_s / loop:.0f} % of the loop's {loop:.3f} s), LU pair {lu[1]:.0f} us x "
+        f"{split['nlu'] // 2} = {lu_s:.3f} s ({100 * lu_s / split['cpu_s']:.1f} % of the run)")
+    return out
+
+
 def full_plant(repeats: int = 3, log=print) -> dict:
     """The full lumped plant's default at 1432 rpm (issue 12's target case) and what
     each of its speed-ups buys, as ratios measured in this process.
 
     - ``default``: ``simulate(plant, (0, T), theta_dot0=150)``, best of
-      ``repeats`` (wall and CPU real-time factors, counts): the compiled
+      ``repeats`` (wall and CPU real-time factors, counts): the compiled Radau
+      loop (:class:`~crank_slider.integrators.CompiledRadau`) on the compiled
       right-hand side, Jacobian and signals of :mod:`crank_slider.full_kernel`.
+    - ``scipy Radau``: the same with ``SolveIvp("Radau", project_tol=3e-10)``,
+      the default before CompiledRadau (scipy's Radau through LAPACK calling the
+      compiled right-hand side from Python).
     - ``pinocchio path``: the same run with the kernel disabled (Pinocchio's
       ``constraintDynamics`` per right-hand side and per sample, the KKT
-      inverse for the Jacobian): the code before full_kernel.
+      inverse for the Jacobian; CompiledRadau falls back to scipy's Radau): the
+      code before full_kernel.
     - ``integrator before``: the default with scipy's Radau as it ships
       (``lapack=False``), no step carried across chunks, 15-degree chunks.
-    - ``split``: one default run with the time inside the right-hand sides,
-      Jacobians and signals summed; the rest is Radau's and simulate's Python.
+    - ``split``: one default run with the time inside the compiled Radau loop,
+      the step projections and the signals summed; the rest is simulate's
+      Python; ``split scipy Radau`` the same for the scipy path (right-hand sides
+      and Jacobians called from Python, the rest Radau's and simulate's Python).
+    - ``compiled loop``: the right-hand sides of one default run timed alone in a
+      bare loop (its nfev calls at a mid-cycle state) and its LU pairs (nlu / 2
+      calls of the kernel's factorisation, timed alone), as shares of the run.
     - ``rhs``, ``jacobian``, ``signals``: one call at a mid-cycle state (per
       sample for the signals), kernel against Pinocchio's path (wall, CPU us).
     """
@@ -337,9 +395,12 @@ def full_plant(repeats: int = 3, log=print) -> dict:
         simulate(plant, (0.0, 1e-4), theta_dot0=W)
     out = {"machine": machine_info(), "T_s": T, "theta_dot0": W}
     before = SolveIvp("Radau", carry_step=False, lapack=False)
-    rows = {"default": [], "pinocchio path": [], "integrator before": []}
+    scipy_radau = SolveIvp("Radau", project_tol=plant.default_step_projection_tol)
+    simulate(plant, (0.0, 1e-4), theta_dot0=W, method=scipy_radau)
+    rows = {"default": [], "scipy Radau": [], "pinocchio path": [], "integrator before": []}
     for _ in range(repeats):  # interleaved: all see the same machine load
         rows["default"].append(_run(plant, 1))
+        rows["scipy Radau"].append(_run(plant, 1, method=scipy_radau))
         with _without_full_kernel():
             rows["pinocchio path"].append(_run(plant, 1))
         rows["integrator before"].append(_run(plant, 1, method=before, project_every_deg=15.0))
@@ -355,14 +416,25 @@ def full_plant(repeats: int = 3, log=print) -> dict:
             f"{best['njev']}, nlu {best['nlu']}, residual "
             f"{best['max_constraint_residual_m']:.2e} m, load {best['loadavg']}")
     out["speed-up of full_kernel (cpu)"] = (min(out["pinocchio path"]["cpus"])
-                                            / min(out["default"]["cpus"]))
+                                            / min(out["scipy Radau"]["cpus"]))
+    out["speed-up of CompiledRadau over scipy's Radau (cpu)"] = (
+        min(out["scipy Radau"]["cpus"]) / min(out["default"]["cpus"]))
+    log("CompiledRadau / scipy Radau speed (cpu): "
+        f"{min(out['scipy Radau']['cpus']) / min(out['default']['cpus']):.2f} x")
     out["speed-up of the integrator settings (cpu)"] = (
         min(out["integrator before"]["cpus"]) / min(out["default"]["cpus"]))
     out["split"] = sp = _split_run(plant)
-    log(f"split of one default run (cpu s): total {sp['cpu_s']:.3f}, rhs {sp['rhs_cpu_s']:.3f} "
-        f"({sp['nfev']}), jac {sp['jac_cpu_s']:.3f} ({sp['njev']}), signals "
-        f"{sp['signals_cpu_s']:.3f}, Radau + simulate Python "
-        f"{sp['radau_and_simulate_python_cpu_s']:.3f} ({100 * sp['radau_share_cpu']:.0f} %)")
+    log(f"split of one default run (cpu s): total {sp['cpu_s']:.3f}, compiled Radau loop "
+        f"{sp['compiled_radau_cpu_s']:.3f} ({sp['nfev']} rhs, {sp['njev']} jac, {sp['nlu']} "
+        f"LU), step projections {sp['projection_cpu_s']:.3f}, signals "
+        f"{sp['signals_cpu_s']:.3f}, simulate Python "
+        f"{sp['radau_and_simulate_python_cpu_s']:.3f}")
+    out["split scipy Radau"] = sp2 = _split_run(plant, method=scipy_radau)
+    log(f"split of one scipy-Radau run (cpu s): total {sp2['cpu_s']:.3f}, rhs "
+        f"{sp2['rhs_cpu_s']:.3f} ({sp2['nfev']}), jac {sp2['jac_cpu_s']:.3f} ({sp2['njev']}), "
+        f"signals {sp2['signals_cpu_s']:.3f}, Radau + simulate Python "
+        f"{sp2['radau_and_simulate_python_cpu_s']:.3f} ({100 * sp2['radau_share_cpu']:.0f} %)")
+    out["compiled loop"] = _compiled_loop_parts(plant, sp, log)
     res = simulate(plant, (0.0, T), theta_dot0=W)
     forcing = Forcing(WiebeDieselPressure.for_engine(plant.params),
                       plant.params.crankcase_pressure, 0.0, True)
