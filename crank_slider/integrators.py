@@ -956,7 +956,9 @@ class CompiledRadau(_CompiledKernelCache):
     user gas model or load function), the PlantODE has no full kernel or numba is
     missing, a chunk runs on ``SolveIvp("Radau", project_tol=...)`` instead
     (:attr:`fallback_reason`; ``simulate``'s ``stats["compiled"]`` and
-    ``stats["compiled_fallback"]``).
+    ``stats["compiled_fallback"]``). An instance carries the last step from
+    chunk to chunk of a run: runs in parallel threads each take their own (the
+    default, :attr:`CrankSlider.default_integrator`, is a new one per run).
 
     Parameters
     ----------
