@@ -23,6 +23,17 @@ O(n) tree passes plus a 6-row Schur solve:
    with Y = L^-T [G^T | tau - h], (Y_G^T Y_G) lambda = b - Y_G^T y_f and
    a = L^-1 (y_f + Y_G lambda) (Kp, Kd the plant's Baumgarte gains).
 
+:func:`full_rhs` runs these steps in their lighter form: :func:`tree_pass_full`
+(the tree pass without the per-body Jacobians J T, 52 x 6 x 52 numbers a call
+for the identity basis: G and the stations' rows come from the motion
+subspaces of the joints on each frame's path), and
+:func:`full_accelerations_compact` (CRBA and LTL on a compact layout, each
+joint's row over its ancestors root first, so each elimination step is a dense
+rank-1 update of prefixes; the 3 nc + 1 right-hand sides of the Schur solve in
+one sweep, the closure columns only on the joints of the closure frames'
+paths). Same equations, results equal to round-off; :func:`full_rhs_dense`
+keeps the previous kernel (the benchmark's baseline, tested as full_rhs is).
+
 The modal Jacobian of :meth:`PlantODE.jac` (da/dq = -A K, da/dv = -A C, A =
 M^-1 - M^-1 G^T (G M^-1 G^T)^-1 G M^-1 the constrained inverse mass) comes
 from the same factorisation (:func:`full_jac`), and the output signals of
@@ -64,7 +75,9 @@ if TYPE_CHECKING:  # pragma: no cover
     from .plant import CrankSlider
 
 __all__ = ["FullKernel", "full_kernel", "kernels", "crba", "ltl", "full_accelerations",
-           "full_rhs", "full_jac", "FullKernelUnavailable"]
+           "full_rhs", "full_jac", "FullKernelUnavailable", "crba_compact", "ltl_compact",
+           "full_accelerations_compact", "tree_pass_full", "full_rhs_dense",
+           "ancestor_lists"]
 
 N_WORKS = 9  # len(dynamics.WORK_NAMES)
 
@@ -93,7 +106,10 @@ _WORK_LAYOUT = (
 _EXTRA_LAYOUT = (
     ("k_idx", "i", 1), ("k", "f", 1), ("c_mat", "f", 2), ("crank_idx", "i", 1),
     ("crank_w", "f", 1), ("fo", "f", 1), ("tau", "f", 1), ("acc", "f", 1), ("lam", "f", 1),
-    ("a_inv", "f", 2), ("v_zero", "f", 1), ("runs", "i", 3), ("nruns", "i", 1))
+    ("a_inv", "f", 2), ("v_zero", "f", 1), ("runs", "i", 3), ("nruns", "i", 1),
+    ("anc", "i", 2), ("depth", "i", 1), ("usup", "i", 1), ("no_cols", "i", 1), ("ld", "f", 1),
+    ("lc", "f", 2), ("yb", "f", 2), ("sm", "f", 2), ("cm", "f", 1), ("ch", "f", 2),
+    ("ci", "f", 3))
 _N_TREE = len(_TREE_LAYOUT)
 _N_WORK = len(_WORK_LAYOUT)
 _X0 = _N_TREE + _N_WORK  # header row of the first extra
@@ -130,6 +146,18 @@ def _a3(buf, hdr, k):
 
 def _trees(fb, ib, hdr):
     """(TreeArrays, TreeWork) as views of the packed buffers (_TREE_LAYOUT, _WORK_LAYOUT)."""
+    return _trees_with(fb, ib, hdr, 14, 16)
+
+
+def _trees_light(fb, ib, hdr):
+    """(TreeArrays, TreeWork) as :func:`_trees`, with no active Jacobian columns
+    (``tnz_n`` and ``act_n`` all zero, the ``no_cols`` extra): ``tree_pass`` on it
+    skips the per-body Jacobians J T; :func:`tree_pass_full` fills G and jz itself."""
+    return _trees_with(fb, ib, hdr, _X0 + 16, _X0 + 16)
+
+
+def _trees_with(fb, ib, hdr, k_tnz_n, k_act_n):
+    """:func:`_trees` with header rows ``k_tnz_n`` and ``k_act_n`` for those two fields."""
     tr = TreeArrays(
         _a1(ib, hdr, 0),
         _a1(ib, hdr, 1),
@@ -145,9 +173,9 @@ def _trees(fb, ib, hdr):
         _a1(ib, hdr, 11),
         _a2(fb, hdr, 12),
         _a2(ib, hdr, 13),
-        _a1(ib, hdr, 14),
+        _a1(ib, hdr, k_tnz_n),
         _a2(ib, hdr, 15),
-        _a1(ib, hdr, 16),
+        _a1(ib, hdr, k_act_n),
         _a2(ib, hdr, 17),
         _a1(ib, hdr, 18),
         _a3(fb, hdr, 19),
@@ -218,17 +246,17 @@ def ancestor_runs(tr, runs, nruns):
         nruns[i] = nr
 
 
-def crba(tr, w, runs, nruns, L):
-    """The joint-space mass matrix M (kg m^2, kg m, kg) at the last ``tree_pass``: its
-    diagonal and the entries L[i, j] for each ancestor j of joint i (the lower triangle
-    on M's tree sparsity; nothing else is written). Composite-rigid-body algorithm with
-    world-frame composite inertias (mass, first moment m c about the world origin,
-    rotational inertia about the origin), summed up the parent array:
-    M[i, j] = S_j . (I_c(i) S_i). runs, nruns: :func:`ancestor_runs`."""
+def _composite_inertias(tr, w, cm, ch, ci):
+    """The composite inertias at the last ``tree_pass`` in world axes, summed up the parent
+    array: cm (nj,) mass (kg), ch (nj, 3) first moment m c about the world origin (kg m),
+    ci (nj, 3, 3) rotational inertia about the origin (kg m^2)."""
     nj = tr.ints[0]
-    cm = np.zeros(nj)
-    ch = np.zeros((nj, 3))
-    ci = np.zeros((nj, 3, 3))
+    for i in range(nj):
+        cm[i] = 0.0
+        for a in range(3):
+            ch[i, a] = 0.0
+            for b in range(3):
+                ci[i, a, b] = 0.0
     for i in range(nj):
         if tr.massive[i]:
             m = tr.mass[i]
@@ -249,20 +277,39 @@ def crba(tr, w, runs, nruns, L):
                 ch[par, a] += ch[i, a]
                 for b in range(3):
                     ci[par, a, b] += ci[i, a, b]
+
+
+def _composite_force(S, i, cm, ch, ci):
+    """The spatial force (l, n) at the origin of composite body i moving with S_i:
+    l = m s_lin + s_ang x h, n = h x s_lin + I_o s_ang (N, N m per unit rate)."""
+    s0, s1, s2, s3, s4, s5 = S[i, 0], S[i, 1], S[i, 2], S[i, 3], S[i, 4], S[i, 5]
+    m = cm[i]
+    h0, h1, h2 = ch[i, 0], ch[i, 1], ch[i, 2]
+    l0 = m * s0 + s4 * h2 - s5 * h1
+    l1 = m * s1 + s5 * h0 - s3 * h2
+    l2 = m * s2 + s3 * h1 - s4 * h0
+    n0 = h1 * s2 - h2 * s1 + ci[i, 0, 0] * s3 + ci[i, 0, 1] * s4 + ci[i, 0, 2] * s5
+    n1 = h2 * s0 - h0 * s2 + ci[i, 1, 0] * s3 + ci[i, 1, 1] * s4 + ci[i, 1, 2] * s5
+    n2 = h0 * s1 - h1 * s0 + ci[i, 2, 0] * s3 + ci[i, 2, 1] * s4 + ci[i, 2, 2] * s5
+    return l0, l1, l2, n0, n1, n2
+
+
+def crba(tr, w, runs, nruns, L):
+    """The joint-space mass matrix M (kg m^2, kg m, kg) at the last ``tree_pass``: its
+    diagonal and the entries L[i, j] for each ancestor j of joint i (the lower triangle
+    on M's tree sparsity; nothing else is written). Composite-rigid-body algorithm with
+    world-frame composite inertias (:func:`_composite_inertias`):
+    M[i, j] = S_j . (I_c(i) S_i). runs, nruns: :func:`ancestor_runs`."""
+    nj = tr.ints[0]
+    cm = np.zeros(nj)
+    ch = np.zeros((nj, 3))
+    ci = np.zeros((nj, 3, 3))
+    _composite_inertias(tr, w, cm, ch, ci)
     S = w.S
     for i in range(nj):
-        s0, s1, s2, s3, s4, s5 = S[i, 0], S[i, 1], S[i, 2], S[i, 3], S[i, 4], S[i, 5]
-        m = cm[i]
-        h0, h1, h2 = ch[i, 0], ch[i, 1], ch[i, 2]
-        # force of the composite body moving with S_i: l = m s_lin + s_ang x h,
-        # n = h x s_lin + I_o s_ang
-        l0 = m * s0 + s4 * h2 - s5 * h1
-        l1 = m * s1 + s5 * h0 - s3 * h2
-        l2 = m * s2 + s3 * h1 - s4 * h0
-        n0 = h1 * s2 - h2 * s1 + ci[i, 0, 0] * s3 + ci[i, 0, 1] * s4 + ci[i, 0, 2] * s5
-        n1 = h2 * s0 - h0 * s2 + ci[i, 1, 0] * s3 + ci[i, 1, 1] * s4 + ci[i, 1, 2] * s5
-        n2 = h0 * s1 - h1 * s0 + ci[i, 2, 0] * s3 + ci[i, 2, 1] * s4 + ci[i, 2, 2] * s5
-        L[i, i] = s0 * l0 + s1 * l1 + s2 * l2 + s3 * n0 + s4 * n1 + s5 * n2
+        l0, l1, l2, n0, n1, n2 = _composite_force(S, i, cm, ch, ci)
+        L[i, i] = S[i, 0] * l0 + S[i, 1] * l1 + S[i, 2] * l2 + S[i, 3] * n0 + S[i, 4] * n1 \
+            + S[i, 5] * n2
         for r in range(nruns[i]):
             for j in range(runs[i, r, 0], runs[i, r, 1] + 1):
                 L[i, j] = S[j, 0] * l0 + S[j, 1] * l1 + S[j, 2] * l2 + S[j, 3] * n0 \
@@ -381,6 +428,187 @@ def full_accelerations(tr, w, runs, nruns, tau, acc, lam):
     return 0
 
 
+# ------------------------------------------- compact (path-ordered) factorisation
+def ancestor_lists(parent, anc, depth):
+    """Each joint's ancestors root first: anc[i, m] (m < depth[i]) with anc[i, depth[i] - 1]
+    the parent. On a tree the ancestors of anc[i, m] are anc[i, :m], so joint i's row of
+    M (or L) over its ancestors, stored in this order, has the ancestors' rows as its
+    prefixes (:func:`ltl_compact`). parent (nj,) int; anc (nj, >= max depth) int."""
+    for i in range(parent.size):
+        d = 0
+        j = parent[i]
+        while j >= 0:
+            d += 1
+            j = parent[j]
+        depth[i] = d
+        j = parent[i]
+        m = d - 1
+        while j >= 0:
+            anc[i, m] = j
+            m -= 1
+            j = parent[j]
+
+
+def crba_compact(tr, w, anc, depth, cm, ch, ci, ld, lc):
+    """M at the last tree pass in the compact layout: ld[i] = M[i, i], lc[i, m] =
+    M[i, anc[i, m]] (:func:`ancestor_lists`); the same sums as :func:`crba`. cm, ch,
+    ci: :func:`_composite_inertias` scratch."""
+    nj = tr.ints[0]
+    _composite_inertias(tr, w, cm, ch, ci)
+    S = w.S
+    for i in range(nj):
+        l0, l1, l2, n0, n1, n2 = _composite_force(S, i, cm, ch, ci)
+        ld[i] = S[i, 0] * l0 + S[i, 1] * l1 + S[i, 2] * l2 + S[i, 3] * n0 + S[i, 4] * n1 \
+            + S[i, 5] * n2
+        for m in range(depth[i]):
+            j = anc[i, m]
+            lc[i, m] = S[j, 0] * l0 + S[j, 1] * l1 + S[j, 2] * l2 + S[j, 3] * n0 \
+                + S[j, 4] * n1 + S[j, 5] * n2
+
+
+def ltl_compact(tr, anc, depth, ld, lc):
+    """M = L^T L in place on :func:`crba_compact`'s layout (ld the diagonal of L, lc[i, m]
+    = L[i, anc[i, m]]): :func:`ltl`'s elimination, each joint k's update of its ancestors
+    a dense rank-1 update of the prefixes lc[a_m, :m] -= L[k, a_m] lc[k, :m] (no index
+    lists in the inner loop). Returns 0, or k + 1 if the pivot of joint k is not
+    positive."""
+    nj = tr.ints[0]
+    for k in range(nj - 1, -1, -1):
+        d = ld[k]
+        if not d > 0.0:
+            return k + 1
+        d = math.sqrt(d)
+        ld[k] = d
+        inv = 1.0 / d
+        dk = depth[k]
+        for m in range(dk):
+            lc[k, m] *= inv
+        for m in range(dk):
+            i = anc[k, m]
+            x = lc[k, m]
+            ld[i] -= x * x
+            for jj in range(m):
+                lc[i, jj] -= x * lc[k, jj]
+    return 0
+
+
+def full_accelerations_compact(tr, w, anc, depth, usup, ld, lc, yb, sm, cm, ch, ci, tau,
+                               acc, lam):
+    """:func:`full_accelerations` on the compact factor: the same equations
+
+        M a - G^T lambda = tau - h,   G a = -gamma - Kd G v - Kp e,
+
+    by :func:`crba_compact`, :func:`ltl_compact` and the Schur complement of the closure
+    rows, the 3 nc + 1 right-hand sides Y = L^-T [G^T | tau - h] solved together in
+    yb (nj, 3 nc + 1) (the G columns only on ``usup``, the joints on the closure frames'
+    paths: zero elsewhere), the Schur system in sm (3 nc, 3 nc + 1). Writes acc (nj,)
+    (rad/s^2, m/s^2) and lam (3 nc,) (-lambda, N); returns 0, or k > 0 if M (k <= nj)
+    or the Schur matrix is singular."""
+    nj = tr.ints[0]
+    nc3 = 3 * tr.ints[2]
+    kp = tr.floats[0]
+    kd = tr.floats[1]
+    crba_compact(tr, w, anc, depth, cm, ch, ci, ld, lc)
+    info = ltl_compact(tr, anc, depth, ld, lc)
+    if info != 0:
+        return info
+    nb = nc3 + 1
+    for i in range(nj):
+        for c in range(nc3):
+            yb[i, c] = w.G[c, i]
+        yb[i, nc3] = tau[i] - w.h[i]
+    # Y = L^-T [G^T | f], rows from the leaves up
+    for i in range(nj - 1, -1, -1):
+        inv = 1.0 / ld[i]
+        if usup[i]:
+            for c in range(nb):
+                yb[i, c] *= inv
+            for m in range(depth[i]):
+                j = anc[i, m]
+                lm = lc[i, m]
+                for c in range(nb):
+                    yb[j, c] -= lm * yb[i, c]
+        else:
+            x = yb[i, nc3] * inv
+            yb[i, nc3] = x
+            for m in range(depth[i]):
+                yb[anc[i, m], nc3] -= lc[i, m] * x
+    # Schur system (Y_G^T Y_G) lambda = b - Y_G^T y_f
+    for a in range(nc3):
+        for b in range(nb):
+            sm[a, b] = 0.0
+    for i in range(nj):
+        if usup[i]:
+            for a in range(nc3):
+                ya = yb[i, a]
+                for b in range(a, nb):
+                    sm[a, b] += ya * yb[i, b]
+    for a in range(nc3):
+        for b in range(a):
+            sm[a, b] = sm[b, a]
+        sm[a, nc3] = -w.gamma[a] - kd * w.Gv[a] - kp * w.res[a] - sm[a, nc3]
+    if _gauss_solve(sm, nc3) != 0:
+        return nj + 1
+    # a = L^-1 (y_f + Y_G lambda), rows from the root down
+    for i in range(nj):
+        s = yb[i, nc3]
+        if usup[i]:
+            for a in range(nc3):
+                s += yb[i, a] * sm[a, nc3]
+        for m in range(depth[i]):
+            s -= lc[i, m] * acc[anc[i, m]]
+        acc[i] = s / ld[i]
+    for a in range(nc3):
+        lam[a] = -sm[a, nc3]
+    return 0
+
+
+def tree_pass_full(tr, q, v, w, anc, depth):
+    """:func:`~crank_slider.tree_kernel.tree_pass` for the identity basis without its
+    per-body Jacobians: ``tr`` from :func:`_trees_light` (no active columns, so the
+    pass writes kinematics, velocities, bias accelerations, world inertias, frames,
+    closure residual, G v and drift, station angles and rates, and zero G and jz),
+    then G (3 nc, nj) and the stations' rows jz (5, nj) from the motion subspaces of
+    the joints on each frame's path (J T's column c of body j is S_c there). Same
+    results as tree_pass on the identity tree (tests/test_full_kernel.py)."""
+    tree_pass(tr, q, v, w)
+    S = w.S
+    nc = tr.ints[2]
+    f_st = tr.ints[5]
+    for k in range(nc):
+        for side in range(2):  # the second point adds, then the first subtracts
+            f = 2 * k + 1 - side
+            j = tr.fr_joint[f]
+            x = w.fp[f]
+            sg = 1.0 if side == 0 else -1.0
+            for mm in range(depth[j] + 1):
+                c = j if mm == depth[j] else anc[j, mm]
+                g0 = S[c, 0] + S[c, 4] * x[2] - S[c, 5] * x[1]
+                g1 = S[c, 1] + S[c, 5] * x[0] - S[c, 3] * x[2]
+                g2 = S[c, 2] + S[c, 3] * x[1] - S[c, 4] * x[0]
+                for a in range(3):
+                    w.G[3 * k + a, c] += sg * (w.fR[2 * k, 0, a] * g0 + w.fR[2 * k, 1, a] * g1
+                                               + w.fR[2 * k, 2, a] * g2)
+    for k in range(5):
+        j = tr.fr_joint[f_st + k]
+        for mm in range(depth[j] + 1):
+            c = j if mm == depth[j] else anc[j, mm]
+            w.jz[k, c] = S[c, 5]
+
+
+def _extras(fb, ib, hdr):
+    """The buffers full_rhs and full_jac read besides the trees (_EXTRA_LAYOUT), as views:
+    (k_idx, k, c_mat, crank_idx, crank_w, fo, tau, acc, lam, a_inv, v_zero, anc, depth,
+    usup, ld, lc, yb, sm, cm, ch, ci)."""
+    return (_a1(ib, hdr, _X0), _a1(fb, hdr, _X0 + 1), _a2(fb, hdr, _X0 + 2),
+            _a1(ib, hdr, _X0 + 3), _a1(fb, hdr, _X0 + 4), _a1(fb, hdr, _X0 + 5),
+            _a1(fb, hdr, _X0 + 6), _a1(fb, hdr, _X0 + 7), _a1(fb, hdr, _X0 + 8),
+            _a2(fb, hdr, _X0 + 9), _a1(fb, hdr, _X0 + 10), _a2(ib, hdr, _X0 + 13),
+            _a1(ib, hdr, _X0 + 14), _a1(ib, hdr, _X0 + 15), _a1(fb, hdr, _X0 + 17),
+            _a2(fb, hdr, _X0 + 18), _a2(fb, hdr, _X0 + 19), _a2(fb, hdr, _X0 + 20),
+            _a1(fb, hdr, _X0 + 21), _a2(fb, hdr, _X0 + 22), _a3(fb, hdr, _X0 + 23))
+
+
 def _kkt_identity(tr, w, tau_z, zdd, lam):
     """Stands for ``reduced_accelerations`` in the signals' compiled copy (the identity
     basis: tau_z = tau, w.h = nle): :func:`full_accelerations` with the ancestor runs
@@ -401,17 +629,38 @@ def _no_mass(tr, w):
 def full_rhs(fb, ib, hdr, consts, gas_tab, t, y, dy):
     """dy = f(t, y) of the full plant, y = (q (nj), v (nj), works (9)) (rad, m; rad/s,
     m/s; J): v, the constrained accelerations, the power of each force (W, the order
-    of ``dynamics.WORK_NAMES``). Returns 0, or the singular pivot (> 0)."""
+    of ``dynamics.WORK_NAMES``). Returns 0, or the singular pivot (> 0).
+
+    :func:`tree_pass_full`, ``plant_forces``, ``nle_joint`` and
+    :func:`full_accelerations_compact`; the same quantities as :func:`full_rhs_dense`
+    (the kernel before, kept for the benchmark and checked beside this one) to
+    round-off."""
+    tr, w = _trees_light(fb, ib, hdr)
+    (k_idx, kv, c_mat, c_idx, c_w, fo, tau, acc, lam, _, _, anc, depth, usup, ld, lc, yb,
+     sm, cm, ch, ci) = _extras(fb, ib, hdr)
+    nj = tr.ints[0]
+    q = y[:nj]
+    v = y[nj:2 * nj]
+    tree_pass_full(tr, q, v, w, anc, depth)
+    plant_forces(consts, gas_tab, t, q, v, w.jz, w.ang, c_idx, c_w, k_idx, kv, c_mat,
+                 tr.ints[4], fo, tau, dy[2 * nj:2 * nj + N_WORKS])
+    nle_joint(tr, w, w.h)
+    info = full_accelerations_compact(tr, w, anc, depth, usup, ld, lc, yb, sm, cm, ch, ci,
+                                      tau, acc, lam)
+    for i in range(nj):
+        dy[i] = v[i]
+        dy[nj + i] = acc[i]
+    return info
+
+
+def full_rhs_dense(fb, ib, hdr, consts, gas_tab, t, y, dy):
+    """:func:`full_rhs` as it was before the compact factor (``tree_pass`` with the
+    per-body Jacobians, :func:`full_accelerations` on the dense (nj, nj) factor): the
+    baseline of ``benchmarks/bench_full_rhs.py``, checked against Pinocchio in
+    tests/test_full_kernel.py as full_rhs is. Same arguments and results."""
     tr, w = _trees(fb, ib, hdr)
-    k_idx = _a1(ib, hdr, _X0)
-    kv = _a1(fb, hdr, _X0 + 1)
-    c_mat = _a2(fb, hdr, _X0 + 2)
-    c_idx = _a1(ib, hdr, _X0 + 3)
-    c_w = _a1(fb, hdr, _X0 + 4)
-    fo = _a1(fb, hdr, _X0 + 5)
-    tau = _a1(fb, hdr, _X0 + 6)
-    acc = _a1(fb, hdr, _X0 + 7)
-    lam = _a1(fb, hdr, _X0 + 8)
+    (k_idx, kv, c_mat, c_idx, c_w, fo, tau, acc, lam, _, _, _, _, _, _, _, _, _, _, _,
+     _) = _extras(fb, ib, hdr)
     runs = _a3(ib, hdr, _X0 + 11)
     nruns = _a1(ib, hdr, _X0 + 12)
     nj = tr.ints[0]
@@ -428,24 +677,30 @@ def full_rhs(fb, ib, hdr, consts, gas_tab, t, y, dy):
     return info
 
 
-def _constrained_inverse(tr, w, runs, nruns, A):
-    """A = M^-1 - M^-1 G^T (G M^-1 G^T)^-1 G M^-1 (nj, nj) at the last ``tree_pass``
-    (1/(kg m^2), 1/kg): M^-1 = L^-1 L^-T from the LTL factor, the rest dense through
-    LAPACK / BLAS (numba's np.linalg and @). Returns 0 or the singular pivot."""
+def _constrained_inverse(fb, ib, hdr, q):
+    """A = M^-1 - M^-1 G^T (G M^-1 G^T)^-1 G M^-1 (nj, nj) at joint positions q (zero
+    velocity) into the ``a_inv`` buffer (1/(kg m^2), 1/kg): M^-1 = L^-1 L^-T from the
+    compact LTL factor (also left dense in ``w.Mz``, zero off the tree sparsity), the
+    rest dense through LAPACK / BLAS (numba's np.linalg and @). Returns 0 or the
+    singular pivot."""
+    tr, w = _trees_light(fb, ib, hdr)
+    (_, _, _, _, _, _, _, _, _, A, vz, anc, depth, _, ld, lc, _, _, cm, ch,
+     ci) = _extras(fb, ib, hdr)
     nj = tr.ints[0]
     nc3 = 3 * tr.ints[2]
-    L = w.Mz
-    crba(tr, w, runs, nruns, L)
-    info = ltl(tr, runs, nruns, L)
+    tree_pass_full(tr, q, vz, w, anc, depth)
+    crba_compact(tr, w, anc, depth, cm, ch, ci, ld, lc)
+    info = ltl_compact(tr, anc, depth, ld, lc)
     if info != 0:
         return info
-    ld = np.zeros((nj, nj))
+    L = w.Mz
     for i in range(nj):
-        ld[i, i] = L[i, i]
-        for r in range(nruns[i]):
-            for j in range(runs[i, r, 0], runs[i, r, 1] + 1):
-                ld[i, j] = L[i, j]
-    linv = np.linalg.inv(ld)
+        for j in range(nj):
+            L[i, j] = 0.0
+        L[i, i] = ld[i]
+        for m in range(depth[i]):
+            L[i, anc[i, m]] = lc[i, m]
+    linv = np.linalg.inv(L)
     minv = linv @ linv.T
     g = np.ascontiguousarray(w.G[:nc3, :nj])
     wg = g @ minv           # (G M^-1), nc3 x nj
@@ -460,18 +715,11 @@ def full_jac(fb, ib, hdr, y, J):
     dq'/dv = I, da/dq = -A K on the compliant joints, da/dv = -A C, zero elsewhere (A
     the constrained inverse mass, also left in the ``a_inv`` buffer). Returns 0 or the
     singular pivot."""
-    tr, w = _trees(fb, ib, hdr)
-    k_idx = _a1(ib, hdr, _X0)
-    kv = _a1(fb, hdr, _X0 + 1)
-    c_mat = _a2(fb, hdr, _X0 + 2)
-    A = _a2(fb, hdr, _X0 + 9)
-    vz = _a1(fb, hdr, _X0 + 10)
-    runs = _a3(ib, hdr, _X0 + 11)
-    nruns = _a1(ib, hdr, _X0 + 12)
-    nj = tr.ints[0]
+    (k_idx, kv, c_mat, _, _, _, _, _, _, A, _, _, _, _, _, _, _, _, _, _,
+     _) = _extras(fb, ib, hdr)
+    nj = A.shape[0]
     n = J.shape[0]
-    tree_pass(tr, y[:nj], vz, w)
-    info = _constrained_inverse(tr, w, runs, nruns, A)
+    info = _constrained_inverse(fb, ib, hdr, y[:nj])
     for r in range(n):
         for c in range(n):
             J[r, c] = 0.0
@@ -511,18 +759,19 @@ def full_mass(fb, ib, hdr, q, M):
 def full_inverse_mass(fb, ib, hdr, q, A):
     """The constrained inverse mass A(q) (nj, nj) (for checks and the modes); returns 0
     or the singular pivot."""
-    tr, w = _trees(fb, ib, hdr)
-    vz = _a1(fb, hdr, _X0 + 10)
-    runs = _a3(ib, hdr, _X0 + 11)
-    nruns = _a1(ib, hdr, _X0 + 12)
-    tree_pass(tr, q, vz, w)
-    return _constrained_inverse(tr, w, runs, nruns, A)
+    info = _constrained_inverse(fb, ib, hdr, q)
+    A[:, :] = _a2(fb, hdr, _X0 + 9)
+    return info
 
 
-_FUNCTIONS = (_a1, _a2, _a3, _trees, ancestor_runs, crba, ltl, _solve_lt, _solve_l,
-              full_accelerations, _kkt_identity, _no_mass, full_rhs, _constrained_inverse,
-              full_jac, full_mass, full_inverse_mass)
-_INLINE = ("_a1", "_a2", "_a3", "_trees")
+_FUNCTIONS = (_a1, _a2, _a3, _trees, _trees_light, _trees_with, ancestor_runs,
+              _composite_inertias, _composite_force, crba, ltl, _solve_lt, _solve_l,
+              full_accelerations, ancestor_lists, crba_compact, ltl_compact,
+              full_accelerations_compact, tree_pass_full, _extras, _kkt_identity, _no_mass,
+              full_rhs, full_rhs_dense, _constrained_inverse, full_jac, full_mass,
+              full_inverse_mass)
+_INLINE = ("_a1", "_a2", "_a3", "_trees", "_trees_light", "_trees_with", "_extras",
+           "_composite_force")
 _COMPILED: dict | None = None
 
 
@@ -602,7 +851,12 @@ class FullKernel:
         The exported model (views of the buffers).
     work : TreeWork
         The scratch the last kernel call wrote (views of the buffers: ``work.res`` the
-        closure residual in m of the last state, ``work.Mz`` the factor L).
+        closure residual in m of the last state; ``work.Mz`` the factor L, dense, after
+        :meth:`constrained_inverse_mass` / :meth:`jac`: the right-hand side keeps its
+        compact factor in the ``ld`` / ``lc`` buffers).
+    anc, depth : ndarray of int64, shapes (nj, max depth), (nj,)
+        Each joint's ancestors root first (:func:`ancestor_lists`): the compact
+        factor's layout.
 
     Notes
     -----
@@ -629,8 +883,22 @@ class FullKernel:
         nruns = np.zeros(nj, dtype=np.int64)
         k["ancestor_runs"](tr, runs, nruns)
         runs = np.ascontiguousarray(runs[:, :max(1, int(nruns.max()))])
+        # the compact factor's layout: ancestors root first, and the joints on the closure
+        # frames' paths (where the closure rows of G and of L^-T G^T can be nonzero)
+        anc = np.zeros((nj, max(1, nj)), dtype=np.int64)
+        depth = np.zeros(nj, dtype=np.int64)
+        k["ancestor_lists"](np.ascontiguousarray(tr.parent), anc, depth)
+        dmax = max(1, int(depth.max()))
+        anc = np.ascontiguousarray(anc[:, :dmax])
+        usup = np.zeros(nj, dtype=np.int64)
+        for f in tr.fr_joint[:2 * int(tr.ints[2])]:
+            usup[f] = 1
+            usup[anc[f, :depth[f]]] = 1
         extras = (k_idx, kv, c_mat, c_idx, c_w, np.zeros(fk.N_OUT), np.zeros(nj), np.zeros(nj),
-                  np.zeros(nc3), np.zeros((nj, nj)), np.zeros(nj), runs, nruns)
+                  np.zeros(nc3), np.zeros((nj, nj)), np.zeros(nj), runs, nruns,
+                  anc, depth, usup, np.zeros(nj, dtype=np.int64), np.zeros(nj),
+                  np.zeros((nj, dmax)), np.zeros((nj, nc3 + 1)), np.zeros((nc3, nc3 + 1)),
+                  np.zeros(nj), np.zeros((nj, 3)), np.zeros((nj, 3, 3)))
         arrays = list(tr) + list(w) + list(extras)
         kinds = [k for _, k, _ in _TREE_LAYOUT + _WORK_LAYOUT + _EXTRA_LAYOUT]
         hdr = np.zeros((len(arrays), 4), dtype=np.int64)
@@ -662,6 +930,8 @@ class FullKernel:
         self.tree = TreeArrays(*views[:_N_TREE])
         self.work = TreeWork(*views[_N_TREE:_X0])
         self._a_inv = views[_X0 + 9]
+        self.anc = views[_X0 + 13]
+        self.depth = views[_X0 + 14]
         return views
 
     def copy(self) -> FullKernel:

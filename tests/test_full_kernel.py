@@ -17,8 +17,9 @@ import math
 import numpy as np
 import pytest
 
-from crank_slider import CrankSlider, EngineParameters
+from crank_slider import CrankSlider, ElasticSpec, EngineParameters
 from crank_slider import _pin as P
+from crank_slider import tree_kernel as tk
 from crank_slider.dynamics import Forcing, PlantODE
 from crank_slider.full_kernel import FullKernelUnavailable, full_kernel
 from crank_slider.gas import WiebeDieselPressure
@@ -29,6 +30,12 @@ W = 150.0
 @pytest.fixture(scope="module")
 def plant():
     return CrankSlider(EngineParameters.default())
+
+
+#: other lumpings of the same engine (ElasticSpec: sub-elements per crank member and rod
+#: shank): 30 and 74 joints against the default's 52
+OTHER_SPECS = [ElasticSpec(crank_segments=1, rod_segments=2),
+               ElasticSpec(crank_segments=3, rod_segments=4)]
 
 
 def _state(plant, theta, seed, scale=2e-4, project=False):
@@ -86,14 +93,17 @@ def test_constrained_inverse_mass_against_dense_schur(plant):
 
 
 @pytest.mark.parametrize("load", [0.0, 31.0])
-def test_rhs_against_constraint_dynamics(plant, load):
+@pytest.mark.parametrize("kernel", ["full_rhs", "full_rhs_dense"])
+def test_rhs_against_constraint_dynamics(plant, load, kernel):
     # the compiled right-hand side against PlantODE's Pinocchio path at
     # off-closure states (the Baumgarte terms active): dq/dt = v exactly;
     # accelerations within 1e-10 of max |a| (Pinocchio's proximal solver
     # stops at accuracy 1e-12 with mu = 1e-9: measured 6e-12 to 1.7e-11);
     # the powers within 1e-12 of their size (the same force kernels on the
-    # same station kinematics, measured 0)
+    # same station kinematics, measured 0). full_rhs_dense is the kernel before
+    # the compact factor, kept as the benchmark's baseline: checked the same way
     ode_k = PlantODE(plant, _forcing(plant, load))
+    ode_k._fk_rhs = ode_k.full_kernel._k[kernel]
     ode_p = PlantODE(plant, _forcing(plant, load), use_full_kernel=False)
     assert ode_k.full_kernel is not None and ode_k.full_kernel_reason is None
     assert ode_p.full_kernel is None
@@ -199,3 +209,81 @@ def test_two_plant_odes_of_one_plant_in_two_threads(plant):
         t.join()
     assert not errors, errors
     assert bad == [0, 0]
+
+
+def _light_pass(kern, q, v):
+    """tree_pass_full on the kernel's tree with no active columns (as full_rhs runs it);
+    returns the work it wrote."""
+    nj = kern.nj
+    zeros = np.zeros(nj, dtype=np.int64)
+    light = kern.tree._replace(tnz_n=zeros, act_n=zeros)
+    w = tk.new_work(kern.tree)
+    kern._k["tree_pass_full"](light, q, v, w, kern.anc, kern.depth)
+    return w
+
+
+@pytest.mark.parametrize("seed", [20, 21, 22])
+def test_light_tree_pass_against_tree_pass_and_pinocchio(plant, seed):
+    # tree_pass_full writes G and jz from the motion subspaces instead of the
+    # per-body Jacobians: the same sums as tree_pass on the identity tree (which
+    # test_tree_kernel checks against Pinocchio), so equal to round-off of the
+    # contraction choices (1e-14 of each quantity's size; measured 0); G against
+    # Pinocchio's frame Jacobians (plant.closure_jacobian) and jz against
+    # station_kinematics within 1e-10 of their largest entry (other algebra over
+    # chains of up to 44 joints, round-off ~1e-15 per operation)
+    kern = full_kernel(plant)
+    q, v = _state(plant, 1.0 + seed, seed)
+    w = _light_pass(kern, q, v)
+    ref = tk.new_work(kern.tree)
+    tk.tree_pass(kern.tree, q, v, ref)
+    for name in ("G", "jz", "res", "Gv", "gamma", "ang", "w_st", "S", "V", "A", "cw", "Icw"):
+        a, b = getattr(w, name), getattr(ref, name)
+        assert np.max(np.abs(a - b)) <= 1e-14 * max(np.max(np.abs(b)), 1e-300), name
+    g_pin = plant.closure_jacobian(q)
+    assert np.max(np.abs(w.G - g_pin)) <= 1e-10 * np.max(np.abs(g_pin))
+    jz_pin = plant.station_kinematics(q).jz
+    assert np.max(np.abs(w.jz - jz_pin)) <= 1e-10 * np.max(np.abs(jz_pin))
+    # G against central differences of Pinocchio's closure residual along a seeded
+    # direction, on a closed state (where the frame rotation's derivative drops out):
+    # truncation ~h^2 times the third derivative (~1e-12 relative) and round-off
+    # ~1e-16 / h = 1e-10 relative for h = 1e-6, so 1e-7 of |G d|
+    qc = plant.project_position(q)
+    w = _light_pass(kern, qc, v)
+    d = np.random.default_rng(seed).normal(size=plant.nv)
+    h = 1e-6
+    fd = (plant.closure_residual(qc + h * d) - plant.closure_residual(qc - h * d)) / (2 * h)
+    assert np.max(np.abs(w.G @ d - fd)) <= 1e-7 * np.max(np.abs(fd))
+
+
+@pytest.mark.parametrize("spec", OTHER_SPECS,
+                         ids=lambda s: f"crank{s.crank_segments}-rod{s.rod_segments}")
+def test_other_lumpings_against_constraint_dynamics(spec):
+    # the compiled right-hand side serves any tree of one-DOF joints: the same
+    # Pinocchio comparison as test_rhs_against_constraint_dynamics (accelerations
+    # within 1e-10 of max |a|, the proximal solver's accuracy) on the engine
+    # lumped with another number of joints; its mass matrix against Pinocchio's
+    # crba (1e-12 of max |M|, round-off), the compact LTL factor rebuilding it
+    # (1e-12), the constrained inverse mass against the dense Schur complement
+    # (1e-9 of max |A|: two factorisations at condition ~1e9)
+    other = CrankSlider(EngineParameters.default(), spec=spec)
+    assert other.nv != 52
+    ode_k = PlantODE(other, _forcing(other, 20.0))
+    ode_p = PlantODE(other, _forcing(other, 20.0), use_full_kernel=False)
+    kern = ode_k.full_kernel
+    assert kern is not None and kern.nj == other.nv
+    nq, nv = other.nq, other.nv
+    for theta, seed in ((0.4, 30), (3.0, 31)):
+        q, v = _state(other, theta, seed)
+        y = np.concatenate([q, v, np.zeros(ode_k.nw)])
+        dk, dp = ode_k(0.01, y), ode_p(0.01, y)
+        a_k, a_p = dk[nq:nq + nv], dp[nq:nq + nv]
+        assert np.max(np.abs(a_k - a_p)) <= 1e-10 * np.max(np.abs(a_p))
+        m_ref = P.mass_matrix(other.model, other.data, q)
+        assert np.max(np.abs(kern.mass_matrix(q) - m_ref)) <= 1e-12 * np.max(np.abs(m_ref))
+        qc = other.project_position(q)
+        a_ref = other.constrained_inverse_mass(qc)
+        a = kern.constrained_inverse_mass(qc)
+        assert np.max(np.abs(a - a_ref)) <= 1e-9 * np.max(np.abs(a_ref))
+        lo = np.tril(kern.work.Mz)  # the factor, zero off the tree sparsity
+        m_c = P.mass_matrix(other.model, other.data, qc)
+        assert np.max(np.abs(lo.T @ lo - m_c)) <= 1e-12 * np.max(np.abs(m_c))
