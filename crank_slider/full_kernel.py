@@ -107,7 +107,7 @@ _EXTRA_LAYOUT = (
     ("k_idx", "i", 1), ("k", "f", 1), ("c_mat", "f", 2), ("crank_idx", "i", 1),
     ("crank_w", "f", 1), ("fo", "f", 1), ("tau", "f", 1), ("acc", "f", 1), ("lam", "f", 1),
     ("a_inv", "f", 2), ("v_zero", "f", 1), ("runs", "i", 3), ("nruns", "i", 1),
-    ("anc", "i", 2), ("depth", "i", 1), ("usup", "i", 1), ("no_cols", "i", 1), ("ld", "f", 1),
+    ("anc", "i", 2), ("depth", "i", 1), ("usup", "i", 2), ("no_cols", "i", 1), ("ld", "f", 1),
     ("lc", "f", 2), ("yb", "f", 2), ("sm", "f", 2), ("cm", "f", 1), ("ch", "f", 2),
     ("ci", "f", 3))
 _N_TREE = len(_TREE_LAYOUT)
@@ -500,8 +500,8 @@ def full_accelerations_compact(tr, w, anc, depth, usup, ld, lc, yb, sm, cm, ch, 
 
     by :func:`crba_compact`, :func:`ltl_compact` and the Schur complement of the closure
     rows, the 3 nc + 1 right-hand sides Y = L^-T [G^T | tau - h] solved together in
-    yb (nj, 3 nc + 1) (the G columns only on ``usup``, the joints on the closure frames'
-    paths: zero elsewhere), the Schur system in sm (3 nc, 3 nc + 1). Writes acc (nj,)
+    yb (nj, 3 nc + 1) (closure k's columns only where usup[i, k], the joints on its two
+    frames' paths: zero elsewhere), the Schur system in sm (3 nc, 3 nc + 1). Writes acc (nj,)
     (rad/s^2, m/s^2) and lam (3 nc,) (-lambda, N); returns 0, or k > 0 if M (k <= nj)
     or the Schur matrix is singular."""
     nj = tr.ints[0]
@@ -512,37 +512,46 @@ def full_accelerations_compact(tr, w, anc, depth, usup, ld, lc, yb, sm, cm, ch, 
     info = ltl_compact(tr, anc, depth, ld, lc)
     if info != 0:
         return info
-    nb = nc3 + 1
+    nc = tr.ints[2]
     for i in range(nj):
         for c in range(nc3):
             yb[i, c] = w.G[c, i]
         yb[i, nc3] = tau[i] - w.h[i]
-    # Y = L^-T [G^T | f], rows from the leaves up
+    # Y = L^-T [G^T | f], rows from the leaves up; closure kk's three columns only on
+    # the rows of its frames' paths (usup[i, kk]; zero elsewhere, and they stay zero)
     for i in range(nj - 1, -1, -1):
         inv = 1.0 / ld[i]
-        if usup[i]:
-            for c in range(nb):
-                yb[i, c] *= inv
-            for m in range(depth[i]):
-                j = anc[i, m]
-                lm = lc[i, m]
-                for c in range(nb):
-                    yb[j, c] -= lm * yb[i, c]
-        else:
-            x = yb[i, nc3] * inv
-            yb[i, nc3] = x
-            for m in range(depth[i]):
-                yb[anc[i, m], nc3] -= lc[i, m] * x
-    # Schur system (Y_G^T Y_G) lambda = b - Y_G^T y_f
+        x = yb[i, nc3] * inv
+        yb[i, nc3] = x
+        for m in range(depth[i]):
+            yb[anc[i, m], nc3] -= lc[i, m] * x
+        for kk in range(nc):
+            if usup[i, kk]:
+                c0 = 3 * kk
+                x0 = yb[i, c0] * inv
+                x1 = yb[i, c0 + 1] * inv
+                x2 = yb[i, c0 + 2] * inv
+                yb[i, c0], yb[i, c0 + 1], yb[i, c0 + 2] = x0, x1, x2
+                for m in range(depth[i]):
+                    j = anc[i, m]
+                    lm = lc[i, m]
+                    yb[j, c0] -= lm * x0
+                    yb[j, c0 + 1] -= lm * x1
+                    yb[j, c0 + 2] -= lm * x2
+    # Schur system (Y_G^T Y_G) lambda = b - Y_G^T y_f (sums over the rows where both
+    # columns can be nonzero)
     for a in range(nc3):
-        for b in range(nb):
+        for b in range(nc3 + 1):
             sm[a, b] = 0.0
     for i in range(nj):
-        if usup[i]:
-            for a in range(nc3):
-                ya = yb[i, a]
-                for b in range(a, nb):
-                    sm[a, b] += ya * yb[i, b]
+        for ka in range(nc):
+            if usup[i, ka]:
+                for a in range(3 * ka, 3 * ka + 3):
+                    ya = yb[i, a]
+                    sm[a, nc3] += ya * yb[i, nc3]
+                    for b in range(a, nc3):
+                        if usup[i, b // 3]:
+                            sm[a, b] += ya * yb[i, b]
     for a in range(nc3):
         for b in range(a):
             sm[a, b] = sm[b, a]
@@ -552,9 +561,10 @@ def full_accelerations_compact(tr, w, anc, depth, usup, ld, lc, yb, sm, cm, ch, 
     # a = L^-1 (y_f + Y_G lambda), rows from the root down
     for i in range(nj):
         s = yb[i, nc3]
-        if usup[i]:
-            for a in range(nc3):
-                s += yb[i, a] * sm[a, nc3]
+        for kk in range(nc):
+            if usup[i, kk]:
+                for a in range(3 * kk, 3 * kk + 3):
+                    s += yb[i, a] * sm[a, nc3]
         for m in range(depth[i]):
             s -= lc[i, m] * acc[anc[i, m]]
         acc[i] = s / ld[i]
@@ -604,7 +614,7 @@ def _extras(fb, ib, hdr):
             _a1(ib, hdr, _X0 + 3), _a1(fb, hdr, _X0 + 4), _a1(fb, hdr, _X0 + 5),
             _a1(fb, hdr, _X0 + 6), _a1(fb, hdr, _X0 + 7), _a1(fb, hdr, _X0 + 8),
             _a2(fb, hdr, _X0 + 9), _a1(fb, hdr, _X0 + 10), _a2(ib, hdr, _X0 + 13),
-            _a1(ib, hdr, _X0 + 14), _a1(ib, hdr, _X0 + 15), _a1(fb, hdr, _X0 + 17),
+            _a1(ib, hdr, _X0 + 14), _a2(ib, hdr, _X0 + 15), _a1(fb, hdr, _X0 + 17),
             _a2(fb, hdr, _X0 + 18), _a2(fb, hdr, _X0 + 19), _a2(fb, hdr, _X0 + 20),
             _a1(fb, hdr, _X0 + 21), _a2(fb, hdr, _X0 + 22), _a3(fb, hdr, _X0 + 23))
 
@@ -890,10 +900,11 @@ class FullKernel:
         k["ancestor_lists"](np.ascontiguousarray(tr.parent), anc, depth)
         dmax = max(1, int(depth.max()))
         anc = np.ascontiguousarray(anc[:, :dmax])
-        usup = np.zeros(nj, dtype=np.int64)
-        for f in tr.fr_joint[:2 * int(tr.ints[2])]:
-            usup[f] = 1
-            usup[anc[f, :depth[f]]] = 1
+        usup = np.zeros((nj, max(1, nc3 // 3)), dtype=np.int64)
+        for kk in range(nc3 // 3):
+            for f in tr.fr_joint[2 * kk:2 * kk + 2]:
+                usup[f, kk] = 1
+                usup[anc[f, :depth[f]], kk] = 1
         extras = (k_idx, kv, c_mat, c_idx, c_w, np.zeros(fk.N_OUT), np.zeros(nj), np.zeros(nj),
                   np.zeros(nc3), np.zeros((nj, nj)), np.zeros(nj), runs, nruns,
                   anc, depth, usup, np.zeros(nj, dtype=np.int64), np.zeros(nj),
