@@ -585,20 +585,25 @@ def tree_pass_full(tr, q, v, w, anc, depth):
     S = w.S
     nc = tr.ints[2]
     f_st = tr.ints[5]
+    G = w.G
     for k in range(nc):
+        fr = w.fR[2 * k]  # the first frame's rotation: G's rows are in its axes
+        r00, r10, r20 = fr[0, 0], fr[1, 0], fr[2, 0]
+        r01, r11, r21 = fr[0, 1], fr[1, 1], fr[2, 1]
+        r02, r12, r22 = fr[0, 2], fr[1, 2], fr[2, 2]
         for side in range(2):  # the second point adds, then the first subtracts
             f = 2 * k + 1 - side
             j = tr.fr_joint[f]
-            x = w.fp[f]
+            x0, x1, x2 = w.fp[f, 0], w.fp[f, 1], w.fp[f, 2]
             sg = 1.0 if side == 0 else -1.0
             for mm in range(depth[j] + 1):
                 c = j if mm == depth[j] else anc[j, mm]
-                g0 = S[c, 0] + S[c, 4] * x[2] - S[c, 5] * x[1]
-                g1 = S[c, 1] + S[c, 5] * x[0] - S[c, 3] * x[2]
-                g2 = S[c, 2] + S[c, 3] * x[1] - S[c, 4] * x[0]
-                for a in range(3):
-                    w.G[3 * k + a, c] += sg * (w.fR[2 * k, 0, a] * g0 + w.fR[2 * k, 1, a] * g1
-                                               + w.fR[2 * k, 2, a] * g2)
+                g0 = S[c, 0] + S[c, 4] * x2 - S[c, 5] * x1
+                g1 = S[c, 1] + S[c, 5] * x0 - S[c, 3] * x2
+                g2 = S[c, 2] + S[c, 3] * x1 - S[c, 4] * x0
+                G[3 * k, c] += sg * (r00 * g0 + r10 * g1 + r20 * g2)
+                G[3 * k + 1, c] += sg * (r01 * g0 + r11 * g1 + r21 * g2)
+                G[3 * k + 2, c] += sg * (r02 * g0 + r12 * g1 + r22 * g2)
     for k in range(5):
         j = tr.fr_joint[f_st + k]
         for mm in range(depth[j] + 1):
