@@ -509,6 +509,16 @@ class CompiledRK4(_CompiledKernelCache):
     _cache_name = "_compiled_rk4"
     _state_fallback = "state outside the basis"
 
+    def run_info(self, ode) -> dict:
+        """The stats of :class:`_CompiledKernelCache` and ``aligned_steps``: the compiled
+        chunks whose step ``align_outputs`` chose so that every output time inside the
+        chunk is a step end (the step, and so the trajectory, then depends on the
+        output grid: by ~2.5e-4 of the modal amplitudes at 1432 rpm, within the
+        accuracy criterion's 1e-3)."""
+        out = super().run_info(ode)
+        out["aligned_steps"] = int(ode.__dict__.get("_rk4_aligned_chunks", 0))
+        return out
+
     def _unsuitable(self, plant) -> str | None:
         return "not a reduced plant" if getattr(plant, "basis", None) is None else None
 
@@ -595,6 +605,14 @@ class CompiledRK4(_CompiledKernelCache):
         times = getattr(ode, "output_times", None)
         want = times is not None and getattr(ode, "output_signals", False)
         sig_idx = _step_end_indices(t_a, t_b, n, times if want else None)
+        if times is not None and self.align_outputs:
+            # stats["aligned_steps"]: chunks whose step ends meet every output time in
+            # (t_a, t_b] (the step chosen from the output grid, see run_info)
+            lo, hi = np.searchsorted(times, [t_a, t_b], side="right")
+            inside = _step_end_indices(t_a, t_b, n, times[lo:hi])
+            if hi > lo and inside.size == hi - lo:
+                ode.__dict__["_rk4_aligned_chunks"] = \
+                    ode.__dict__.get("_rk4_aligned_chunks", 0) + 1
         if sig_idx.size:
             status, k, _, _, yf, ff, sig = rk.steps_signals(t_a, t_b, n, yz0, sig_idx)
             ok = sig_idx <= k

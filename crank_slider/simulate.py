@@ -334,7 +334,10 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
         Apply the Table 1 friction model (switch off for energy checks).
     t_eval : ndarray, optional
         Output times in s; default every ``output_step_deg`` degrees of crank
-        angle at the initial speed, and t_span[1].
+        angle at the initial speed, and t_span[1]. The reduced plant's default
+        RK4 picks each chunk's step from these times (``align_outputs``,
+        ``stats["aligned_steps"]``), so its trajectory depends on the output
+        grid, by ~2.5e-4 of the modal amplitudes at 1432 rpm.
     method : str or Integrator, optional
         A :func:`scipy.integrate.solve_ivp` method name, or any object with
         the :class:`~crank_slider.integrators.Integrator` interface (e.g.

@@ -184,8 +184,9 @@ def test_aligned_steps_end_on_the_samples_at_bounded_cost():
 
 
 def test_signals_from_the_step_ends_equal_the_signals_at_those_states(reduced):
-    # one 1432 rpm cycle's first 90 deg, firing, default (aligned) steps: every
-    # sample's signals come from the loop's step-end rows (a spy counts them)
+    # plumbing, not physics: one 1432 rpm cycle's first 90 deg, firing, default
+    # (aligned) steps: every sample's signals come from the loop's step-end rows
+    # (a spy counts them; stats["aligned_steps"] counts the chunk)
     # and equal the kernel recomputed at the returned states (signals_at, the
     # path of the unaligned scheme) to 1e-9 of each signal's scale: both are
     # the same formulas at the same states, the rows from z and the
@@ -211,6 +212,12 @@ def test_signals_from_the_step_ends_equal_the_signals_at_those_states(reduced):
         integ.CompiledRK4.signals = orig
     assert r.success and r.stats["compiled"]
     assert seen["from_steps"] == r.t.size == 91
+    # the run's one 90-degree chunk had its step chosen from the samples
+    assert r.stats["aligned_steps"] == r.stats["compiled_chunks"] == 1
+    # without align_outputs no chunk is (the 60.7 us step does not divide 116 us)
+    r2 = simulate(reduced, (0.0, math.radians(90) / W), theta_dot0=W, load=31.0,
+                  method=integ.CompiledRK4(reduced.reduced_step, align_outputs=False))
+    assert r2.success and r2.stats["aligned_steps"] == 0 and r2.stats["compiled"]
     ref = ReducedKernel(reduced, seen["forcing"]).signals(r.t, r.q, r.v)
     for k in SIGNAL_NAMES:
         if k == "constraint_residual":
