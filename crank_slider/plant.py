@@ -148,8 +148,9 @@ class CrankSlider:
     reduction : None, "modal" or ModalReduction
         None (default): the full lumped elastic plant. "modal": its
         component-mode (Ritz) reduction, :mod:`crank_slider.reduction` (5
-        crankshaft modes, 1 rod mode and a static correction for the crank-pin
-        force, of the same Pinocchio model, the closures kept); a
+        crankshaft modes and a static correction for the crank-pin force, of
+        the same Pinocchio model, the closures kept; no rod mode by default
+        since issue 12's second round); a
         :class:`~crank_slider.reduction.ModalReduction` chooses the modes.
         Elastic plant only.
 

@@ -72,7 +72,11 @@ class ModalReduction:
         issue 12).
     rod_modes : int
         Rod bending modes retained, 0..32 and at most the rod's compliant joints
-        (default 1).
+        (default 0 since issue 12's second round: the rod's first bending mode is at
+        4.1 kHz, above the 3 kHz the reduction must resolve, and keeping it moved none
+        of the accuracy figures against the full plant or DOP853 (y1 - theta, q1..q4
+        at 700 and 1432 rpm equal to 3 digits, measured) while costing a column:
+        4 % of a right-hand side). Pass ``rod_modes=1`` for the previous default.
     static_correction : {"pin", "none"}
         "pin" (default): add the crankshaft's static deflection shape under
         an in-plane crank-pin force (the tangential one; the radial one
@@ -85,7 +89,7 @@ class ModalReduction:
     """
 
     crank_modes: int = 5
-    rod_modes: int = 1
+    rod_modes: int = 0
     static_correction: StaticCorrection = "pin"
 
     def __post_init__(self) -> None:

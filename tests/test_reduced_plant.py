@@ -52,7 +52,12 @@ def _random_state(plant, rng, theta=0.7, speed=150.0, defl=1e-4):
 def test_default_is_full_and_bad_reduction_is_refused(full, reduced):
     assert full.reduction is None and full.basis is None
     assert reduced.reduction == ModalReduction()
-    assert reduced.basis.names[-3:] == ("crank_mode_5", "rod_mode_1", "static_pin_1")
+    # default: 5 crank modes and the crank-pin static shape, no rod mode (its 4.1 kHz
+    # bending mode is above the 3 kHz to resolve); rod_modes=1 adds it before the shape
+    assert reduced.basis.names[-2:] == ("crank_mode_5", "static_pin_1")
+    assert "rod_mode_1" not in reduced.basis.names
+    with_rod = CrankSlider(P0, reduction=ModalReduction(rod_modes=1))
+    assert with_rod.basis.names[-3:] == ("crank_mode_5", "rod_mode_1", "static_pin_1")
     with pytest.raises(ValueError, match="reduction must be None, 'modal'"):
         CrankSlider(P0, reduction="guyan")
     with pytest.raises(ValueError, match="elastic plant only"):
@@ -85,7 +90,7 @@ def test_reduced_dynamics_solve_the_restricted_equations(reduced):
     # T^T (M a + h - tau) + (G T)^T lambda = 0 and G a + gamma = 0 with M, h,
     # G, gamma from the plant's own Pinocchio queries (crba, nle, frame
     # Jacobians, classical accelerations), at a random consistent state:
-    # round-off of a 19 x 19 solve, 1e-9 of the largest force / acceleration
+    # round-off of an 18 x 18 solve, 1e-9 of the largest force / acceleration
     rng = np.random.default_rng(2)
     pl = reduced
     q, v = _random_state(pl, rng)
@@ -102,23 +107,26 @@ def test_reduced_dynamics_solve_the_restricted_equations(reduced):
     assert np.max(np.abs(acc)) < 1e-9 * np.max(np.abs(pl.closure_drift(q, v)))
 
 
-def test_coupled_frequencies_match_the_full_plant(full, reduced):
+@pytest.mark.parametrize("rod_modes", [0, 1])
+def test_coupled_frequencies_match_the_full_plant(full, reduced, rod_modes):
     # the closed-loop plant linearised at the same state: every reduced mode
-    # below 4.2 kHz (5 crank-dominated ones and the rod's) within 0.3 % of the
-    # full plant's (the figure; measured 0.09 % worst, the fifth)
+    # below 4.2 kHz (5 crank-dominated ones, and the rod's with rod_modes=1)
+    # within 0.3 % of the full plant's (the figure; measured 0.09 %
+    # worst, the fifth)
+    pl = reduced if rod_modes == 0 else CrankSlider(P0, reduction=ModalReduction(rod_modes=1))
     q, _ = full.assemble(0.7, 0.0)
     f_full = np.sqrt(coupled_modes(full, q)[0]) / (2 * np.pi)
-    f_red = np.sqrt(coupled_modes(reduced, q)[0]) / (2 * np.pi)
+    f_red = np.sqrt(coupled_modes(pl, q)[0]) / (2 * np.pi)
     low = f_red[1:][f_red[1:] < 4200.0]
-    assert low.size == 6
-    assert np.max(np.abs(low / f_full[1:7] - 1)) < 3e-3
+    assert low.size == 5 + rod_modes
+    assert np.max(np.abs(low / f_full[1:6 + rod_modes] - 1)) < 3e-3
     # Ritz: a reduced model is stiffer, never softer (Rayleigh quotient)
-    assert np.all(low >= f_full[1:7] * (1 - 1e-9))
+    assert np.all(low >= f_full[1:6 + rod_modes] * (1 - 1e-9))
     # the highest mode (the static correction's) sets the explicit step
     assert f_red.max() < 5.5e3
     # (the default step is omega_max h = 2 at the highest over the revolution)
-    assert reduced.reduced_step <= 2.0 / (2 * np.pi * f_red.max())
-    assert reduced.reduced_step > 0.9 * 2.0 / (2 * np.pi * f_red.max())
+    assert pl.reduced_step <= 2.0 / (2 * np.pi * f_red.max())
+    assert pl.reduced_step > 0.9 * 2.0 / (2 * np.pi * f_red.max())
 
 
 def test_crankshaft_modes_are_the_full_plants(full, reduced):
