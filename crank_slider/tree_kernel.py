@@ -781,12 +781,14 @@ def reduced_accelerations(tr, w, tau_z, zdd, lam):
     zdd (nr,) and lam (3 nc,) (the KKT solution's last block, as
     :func:`~crank_slider.reduction.reduced_dynamics_reference` returns it);
     returns 0, or k > 0 if Mz (k <= nr) or the Schur matrix is singular.
+    L^-1 [Gz^T | f] is kept as rows (one per closure row and f), so every
+    inner product runs over unit-stride memory.
     """
     nr = tr.ints[1]
     nc3 = 3 * tr.ints[2]
     kp = tr.floats[0]
     kd = tr.floats[1]
-    L = w.kkt  # (nr + nc3, nr + nc3 + 1): L in [:nr, :nr], Y in [:nr, nr:nr + nc3 + 1]
+    L = w.kkt  # L in [:nr, :nr], the Schur system in [nr:, :nc3 + 1]
     Mz = w.Mz
     # Cholesky of Mz (lower)
     for j in range(nr):
@@ -803,28 +805,30 @@ def reduced_accelerations(tr, w, tau_z, zdd, lam):
             for k in range(j):
                 s -= L[i, k] * L[j, k]
             L[i, j] = s * inv
-    # Y = L^-1 [Gz^T | f]: columns nr .. nr + nc3 - 1 the closure rows, nr + nc3 f
+    # Y[c] = L^-1 (row c of Gz, c < nc3; f = tau_z - h, c = nc3), as rows
     m = nc3 + 1
+    Y = np.empty((m, nr))
     for c in range(m):
-        col = nr + c
+        yc = Y[c]
         for i in range(nr):
-            if c < nc3:
-                s = w.G[c, i]
-            else:
-                s = tau_z[i] - w.h[i]
+            s = w.G[c, i] if c < nc3 else tau_z[i] - w.h[i]
+            Li = L[i]
             for k in range(i):
-                s -= L[i, k] * L[k, col]
-            L[i, col] = s / L[i, i]
+                s -= Li[k] * yc[k]
+            yc[i] = s / Li[i]
     # Schur system S lam = b - Y_G^T y_f, S = Y_G^T Y_G (in rows nr.. of the scratch)
+    yf = Y[nc3]
     for a in range(nc3):
+        ya = Y[a]
         for b in range(nc3):
+            yb = Y[b]
             s = 0.0
             for i in range(nr):
-                s += L[i, nr + a] * L[i, nr + b]
+                s += ya[i] * yb[i]
             L[nr + a, b] = s
         s = -w.gamma[a] - kd * w.Gv[a] - kp * w.res[a]
         for i in range(nr):
-            s -= L[i, nr + a] * L[i, nr + nc3]
+            s -= ya[i] * yf[i]
         L[nr + a, nc3] = s
     # small dense solve in place (rows nr.., columns 0..nc3)
     S = L[nr:, :nc3 + 1]
@@ -832,12 +836,13 @@ def reduced_accelerations(tr, w, tau_z, zdd, lam):
         return nr + 1
     # z_ddot = L^-T (y_f + Y_G lambda); the KKT unknown is -lambda
     for i in range(nr):
-        s = L[i, nr + nc3]
-        for a in range(nc3):
-            s += L[i, nr + a] * S[a, nc3]
-        zdd[i] = s
+        zdd[i] = yf[i]
     for a in range(nc3):
-        lam[a] = -S[a, nc3]
+        la = S[a, nc3]
+        ya = Y[a]
+        for i in range(nr):
+            zdd[i] += ya[i] * la
+        lam[a] = -la
     for i in range(nr - 1, -1, -1):
         s = zdd[i]
         for k in range(i + 1, nr):
