@@ -762,7 +762,17 @@ class CrankSlider:
         at 1432 rpm took 0.25-0.28 s CPU (0.30-0.34 times real time, CPU-based,
         on a machine loaded 3-5 on 2 cores; ``benchmarks/bench_realtime.py
         --reduced-only``): about 36 us CPU per right-hand side make 90 % of
-        it. Before issue 12 the default was rtol 1e-6 from zero deflection
+        it. Second round (measured, A/B in one process on a loaded machine): no rod
+        mode by default (13 columns instead of 14) and unit-stride rows in
+        ``mass_reduced`` (9.4 -> 7.3 us) and ``reduced_accelerations`` (6.0 -> 5.1
+        us): 32.5-33.9 against 34.6-35.2 us CPU a right-hand side, 2-8 % (the
+        accuracy figures above unchanged to 2 digits). A longer step does not
+        meet the criterion: with only the modes below 3 kHz dynamic (4 crank modes,
+        no static shape; top 1.6 kHz) 1-degree steps (116 us at 1432 rpm) give
+        q1..q4 errors of 2.8e-3 and y1 - theta 16 % RMS off the full plant; with
+        the static shape kept (top 3.7 kHz) 1-degree steps diverge and the
+        omega_max h = 2 step (85.5 us, off the samples) gives 1.3e-3. Before
+        issue 12 the default was rtol 1e-6 from zero deflection
         with finite-difference
         Jacobians: 69 k right-hand sides a cycle. Pass ``rtol`` for tighter
         results.
