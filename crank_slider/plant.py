@@ -762,11 +762,13 @@ class CrankSlider:
         at 1432 rpm took 0.25-0.28 s CPU (0.30-0.34 times real time, CPU-based,
         on a machine loaded 3-5 on 2 cores; ``benchmarks/bench_realtime.py
         --reduced-only``): about 36 us CPU per right-hand side make 90 % of
-        it. Second round (measured, A/B in one process on a loaded machine): no rod
-        mode by default (13 columns instead of 14) and unit-stride rows in
-        ``mass_reduced`` (9.4 -> 7.3 us) and ``reduced_accelerations`` (6.0 -> 5.1
-        us): 32.5-33.9 against 34.6-35.2 us CPU a right-hand side, 2-8 % (the
-        accuracy figures above unchanged to 2 digits). A longer step does not
+        it. Second round (measured, A/B in one process on a loaded machine, CPU best
+        of 100): no rod mode by default (13 columns instead of 14), unit-stride rows
+        in ``mass_reduced`` (9.4 -> 7.3 us) and ``reduced_accelerations`` (6.0 -> 5.1
+        us) and fast-math for ``reduced_kernel``'s loops: 28.4-29.5 against
+        35.4-35.8 us CPU a right-hand side, 1.20-1.26 times (about 0.38 times real
+        time scaled from the idle 0.267 s, an estimate; the accuracy figures above
+        unchanged to 2 digits). A longer step does not
         meet the criterion: with only the modes below 3 kHz dynamic (4 crank modes,
         no static shape; top 1.6 kHz) 1-degree steps (116 us at 1432 rpm) give
         q1..q4 errors of 2.8e-3 and y1 - theta 16 % RMS off the full plant; with

@@ -422,11 +422,17 @@ def kernels() -> dict | None:
         fks = fk.kernels()
         if fks is None:
             return None
+        from . import tree_kernel as _tk  # numba is there: its fast-math set is defined
+
         _COMPILED = _jit.compile_functions(
             [reduced_rhs, rk4_steps, rk4_steps_signals, signals_at, signal_row, _full_row,
              hermite_eval, _stage_failure],
             overrides={"applied_scalars": fks["applied_scalars"],
-                       "force_powers": fks["force_powers"]})
+                       "force_powers": fks["force_powers"]},
+            # the tree kernels' fast-math set (no no-NaN / no-Inf assumption: a
+            # non-finite state stays detectable): 28.4-29.5 against 33.1 us CPU a
+            # right-hand side in the RK4 loop (A/B in one process, best of 100)
+            options={"fastmath": _tk._FASTMATH, "error_model": "numpy"})
     return _COMPILED
 
 
