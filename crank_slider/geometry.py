@@ -4,11 +4,35 @@ The crankshaft is described as a centreline frame (a "grillage" in the plane
 of the throw): members along the shaft axis (front stub, journal halves, crank
 pin, rear stub) and along the throw (the two webs), meeting at centreline
 intersections, plus lumped rigid bodies (crank gear, flywheel, two
-counterweights). Every member carries its own section's mass and elasticity
-over its whole centreline length, up to the intersections (no rigid zones
-where a journal or the pin runs into a web); that choice moves the
-frequencies by several percent (see CONVENTIONS.md) and the independent beam
-reference in the tests makes the same one.
+counterweights, the webs' rounded tip pads and the necks between web and
+counterweight).
+
+Stiffness and mass follow two different rules at the junctions:
+
+* stiffness: every member is elastic with its own section over its whole
+  centreline length, up to the intersections (no rigid zones where a
+  journal or the pin runs into a web, or a stub into the gear or flywheel
+  hub). The independent beam reference (``tests/reference/crank_grillage.py``)
+  computes this "elastic junction" variant and a "rigid junction" one; the
+  README states how far apart they are.
+* mass: every point of the drawn solid is counted once. The stretch of a
+  journal or of the pin inside a web's thickness, and of a stub inside the
+  gear or flywheel disk, carries no mass of its own (``Member.mass_start``,
+  ``Member.mass_end``): the web plate or the disk already holds it.
+
+The drawing of one web (its mid-plane, crank frame x along the throw, y
+out of plane): the plate ``0 <= x <= r``, ``|y| <= web_width / 2``; a tip
+pad, the half disk of diameter ``web_width`` beyond the pin axis
+(``x > r``); a neck, the strip ``-min(counterweight_offset, d_j / 2) < x <
+0`` of the journal-diameter disk on the shaft axis, which joins the plate to
+the counterweight box (``-(offset + radial length) < x < -offset``). The
+pin's and the journal's sections inside the web thickness lie within this
+outline (``web_width >= d_p, d_j``, which the parameters enforce, and
+``counterweight_width >= d_j``), so they add nothing. A gear or flywheel
+thick enough to reach into its journal (``overhang < (disk thickness +
+journal_length) / 2``), or a counterweight narrower than the journal, would
+have that overlap counted twice; the default engine is clear of both (by
+15 mm at the gear, 5 mm at the flywheel, 45 mm at the counterweight).
 
 Crank frame: z along the shaft axis (K), x along the throw towards the crank
 pin, y = z x x. Main bearing 1 is at the origin.
@@ -97,6 +121,10 @@ class Member:
     diameter: float = 0.0
     width: float = 0.0
     thickness: float = 0.0
+    #: Fractions of the length between which the member's material is its
+    #: own (outside the web or disk it runs into); elasticity runs over 0..1.
+    mass_start: float = 0.0
+    mass_end: float = 1.0
 
     @property
     def length(self) -> float:
@@ -151,7 +179,16 @@ class Member:
         return self.start + s * (self.end - self.start)
 
     def piece(self, s0: float, s1: float, density: float) -> MassProperties:
-        """Mass properties of the part between fractions ``s0`` and ``s1``."""
+        """Mass properties of the member's own material between fractions ``s0`` and ``s1``.
+
+        Only the part inside ``[mass_start, mass_end]`` counts (the rest lies
+        inside a web or a disk, which carries it); an empty part is a zero
+        mass at the piece's midpoint.
+        """
+        a, b = max(s0, self.mass_start), min(s1, self.mass_end)
+        if b <= a:
+            return MassProperties(0.0, self.point((s0 + s1) / 2), np.zeros((3, 3)))
+        s0, s1 = a, b
         length = (s1 - s0) * self.length
         m = density * self.area * length
         if self.section == "circle":
@@ -170,7 +207,7 @@ class Lump:
     name: str
     node: str
     props: MassProperties
-    shape: Literal["disk", "box"]
+    shape: Literal["disk", "box", "pad"]
     size: tuple[float, ...]
 
 
@@ -187,6 +224,63 @@ class CrankLayout:
             if m.name == name:
                 return m
         raise KeyError(name)
+
+
+def disk_strip(radius: float, x0: float, x1: float, thickness: float, density: float,
+               centre: np.ndarray) -> MassProperties:
+    """The part ``x0 <= x <= x1`` of a disk (axis along z, centre ``centre``).
+
+    Parameters
+    ----------
+    radius : float
+        Disk radius R in m; ``-R <= x0 < x1 <= R`` (x measured from the centre,
+        along the crank-frame x).
+    thickness : float
+        Disk thickness along z in m.
+    density : float
+        kg/m^3.
+    centre : ndarray, shape (3,)
+        Disk centre (mid-plane, on its axis) in the crank frame, m.
+
+    Returns
+    -------
+    MassProperties
+        Closed forms of the circular strip (integrals of ``2 sqrt(R^2 - x^2)``
+        times 1, x, x^2 and ``(R^2 - x^2)`` over [x0, x1]).
+    """
+    r2 = radius**2
+
+    def s(x):
+        return np.sqrt(max(r2 - x * x, 0.0))
+
+    def asn(x):
+        return np.arcsin(np.clip(x / radius, -1.0, 1.0))
+
+    def area(x):  # integral of 2 sqrt(R^2 - x^2)
+        return x * s(x) + r2 * asn(x)
+
+    def first(x):  # integral of 2 x sqrt(R^2 - x^2)
+        return -2.0 / 3.0 * s(x) ** 3
+
+    def second_x(x):  # integral of 2 x^2 sqrt(R^2 - x^2)
+        return 0.25 * (x * (2 * x * x - r2) * s(x) + r2 * r2 * asn(x))
+
+    def second_y(x):  # integral of (2/3) (R^2 - x^2)^(3/2) = int int y^2 dy dx
+        return (2.0 / 3.0) * (x * (5 * r2 - 2 * x * x) * s(x) / 8 + 3 * r2 * r2 * asn(x) / 8)
+
+    a = area(x1) - area(x0)
+    m = density * thickness * a
+    if m <= 0.0:
+        return MassProperties(0.0, np.asarray(centre, float).copy(), np.zeros((3, 3)))
+    xc = (first(x1) - first(x0)) / a
+    ixx_area = second_x(x1) - second_x(x0)  # int x^2 dA about the centre
+    iyy_area = second_y(x1) - second_y(x0)  # int y^2 dA
+    sxx = density * thickness * ixx_area - m * xc**2  # int (x - xc)^2 dm
+    syy = density * thickness * iyy_area  # int y^2 dm
+    szz = m * thickness**2 / 12  # int z^2 dm
+    inertia = np.diag([syy + szz, sxx + szz, sxx + syy])
+    com = np.asarray(centre, float) + np.array([xc, 0.0, 0.0])
+    return MassProperties(m, com, inertia)
 
 
 def crank_layout(p: EngineParameters) -> CrankLayout:
@@ -212,16 +306,33 @@ def crank_layout(p: EngineParameters) -> CrankLayout:
     }
     dj, dp = p.journal_diameter, p.pin_diameter
     n = nodes
+    # the stretch of a journal or the pin inside a web (half its thickness at
+    # each junction) and of a stub inside the gear or flywheel disk (half the
+    # disk thickness) belongs to the web or the disk: mass fractions below
+    half_t = p.web_thickness / 2
+    l_j1 = float(z_w1)
+    l_p = float(z_w2 - z_w1)
+    l_j2 = float(z_b2 - z_w2)
+    l_fs, l_rs = p.gear_overhang, p.flywheel_overhang
+
+    def frac(x, length):
+        return min(max(x / length, 0.0), 1.0)
+
     members = (
-        Member("front_stub", n["gear"], n["bearing1"], "circle", diameter=dj),
-        Member("journal1", n["bearing1"], n["web1_root"], "circle", diameter=dj),
+        Member("front_stub", n["gear"], n["bearing1"], "circle", diameter=dj,
+               mass_start=frac(p.gear_thickness / 2, l_fs)),
+        Member("journal1", n["bearing1"], n["web1_root"], "circle", diameter=dj,
+               mass_end=1.0 - frac(half_t, l_j1)),
         Member("web1", n["web1_root"], n["web1_tip"], "rect", width=p.web_width,
                thickness=p.web_thickness),
-        Member("pin", n["web1_tip"], n["web2_tip"], "circle", diameter=dp),
+        Member("pin", n["web1_tip"], n["web2_tip"], "circle", diameter=dp,
+               mass_start=frac(half_t, l_p), mass_end=1.0 - frac(half_t, l_p)),
         Member("web2", n["web2_tip"], n["web2_root"], "rect", width=p.web_width,
                thickness=p.web_thickness),
-        Member("journal2", n["web2_root"], n["bearing2"], "circle", diameter=dj),
-        Member("rear_stub", n["bearing2"], n["flywheel"], "circle", diameter=dj),
+        Member("journal2", n["web2_root"], n["bearing2"], "circle", diameter=dj,
+               mass_start=frac(half_t, l_j2)),
+        Member("rear_stub", n["bearing2"], n["flywheel"], "circle", diameter=dj,
+               mass_end=1.0 - frac(p.flywheel_thickness / 2, l_rs)),
     )
     rho = p.density
     lumps = []
@@ -241,6 +352,16 @@ def crank_layout(p: EngineParameters) -> CrankLayout:
         inertia = np.diag(_box_inertia(m, a, b, t))
         lumps.append(Lump(f"counterweight{i}", node, MassProperties(m, com, inertia), "box",
                           (a, b, t)))
+    # the webs' rounded ends (see the module docstring): the tip pad beyond
+    # the pin axis, carried by the web tip, and the neck to the counterweight
+    w_half, r_j = p.web_width / 2, dj / 2
+    neck = min(p.counterweight_offset, r_j)
+    for i in (1, 2):
+        tip, root = f"web{i}_tip", f"web{i}_root"
+        pad = disk_strip(w_half, 0.0, w_half, t, rho, n[tip])
+        lumps.append(Lump(f"web{i}_tip_pad", tip, pad, "pad", (p.web_width, t)))
+        neck_props = disk_strip(r_j, -neck, 0.0, t, rho, n[root])
+        lumps.append(Lump(f"web{i}_neck", root, neck_props, "pad", (dj, t)))
     return CrankLayout(nodes, members, tuple(lumps))
 
 

@@ -184,6 +184,8 @@ def _member_visual(name, member, s0, s1, origin) -> str:
 
 
 def _lump_visual(lump, origin) -> str:
+    if lump.shape == "pad":  # drawn with the web (see _web_extension_visuals)
+        return ""
     if lump.shape == "disk":
         d, t = lump.size
         geom = f'<cylinder radius="{_fmt(d / 2)}" length="{_fmt(t)}"/>'
@@ -324,6 +326,32 @@ def _rod_visuals(p, x0, x1, origin, shank_rot, ends=(False, False)) -> list[str]
 BEARING_SHELL_MASS = 0.05  # kg, the floating shell of main bearing 2 (see _elastic_crank)
 
 
+def _joint_cuts(member, n: int) -> list[tuple[float, int]]:
+    """Where a member's compliant joints sit: (fraction along it, sub-elements lumped).
+
+    One joint at the centre of each of the ``n`` equal sub-elements, except
+    that consecutive joints with only mass-free material between them (the
+    stretch of a journal or the pin inside a web, of a stub inside a disk:
+    ``Member.mass_start`` / ``mass_end``) are merged into one at their mean
+    position carrying their sub-elements in series: a segment without mass
+    between two joints about the same axes would make the mass matrix
+    singular. With the default drawing this happens from 3 sub-elements
+    per member on (the rear stub inside the flywheel hub).
+    """
+    cuts = [(k + 0.5) / n for k in range(n)]
+
+    def massless(a: float, b: float) -> bool:
+        return b <= member.mass_start + 1e-12 or a >= member.mass_end - 1e-12
+
+    groups: list[list[float]] = []
+    for u in cuts:
+        if groups and massless(groups[-1][-1], u):
+            groups[-1].append(u)
+        else:
+            groups.append([u])
+    return [(sum(g) / len(g), len(g)) for g in groups]
+
+
 def _elastic_crank(p, lay, spec: ElasticSpec, links, joints):
     """Crankshaft as rigid segments and compliant joints.
 
@@ -388,12 +416,15 @@ def _elastic_crank(p, lay, spec: ElasticSpec, links, joints):
             m = lay.member(name)
             d = -m.axis if reverse else m.axis
             h = m.length / n
-            k_t = g_mod * m.torsion_constant / h
-            k_b = e_mod * m.bending_inertia / h
-            k_s = m.shear_coefficient(nu) * g_mod * m.area / h
-            cuts = [(k + 0.5) / n for k in range(n)]
+            cuts = _joint_cuts(m, n)  # in the member's own fractions
+            if reverse:  # walked from its end: fractions from that end
+                cuts = [(1.0 - u, c) for u, c in reversed(cuts)]
             u_prev = 0.0
-            for k, u in enumerate(cuts + [1.0]):
+            for k, (u, count) in enumerate(cuts + [(1.0, 0)]):
+                # a joint standing for ``count`` sub-elements in series
+                k_t = g_mod * m.torsion_constant / (h * max(count, 1))
+                k_b = e_mod * m.bending_inertia / (h * max(count, 1))
+                k_s = m.shear_coefficient(nu) * g_mod * m.area / (h * max(count, 1))
                 s0, s1 = (1 - u, 1 - u_prev) if reverse else (u_prev, u)
                 if name == "pin" and u_prev <= 0.5 < u:
                     owners["pin_mid"] = cur

@@ -119,10 +119,14 @@ def test_short_record_and_bad_options_are_refused():
 def test_with_crankshaft_inertia_changes_the_flywheel_by_the_disc_closed_form():
     target = 1.2 * I_TRUE
     new = with_crankshaft_inertia(PARAMS, target)
-    # a disc's polar inertia: rho pi d^4 t / 32, so the thickness change is
-    # (target - I) 32 / (rho pi d^4); 1e-9 relative: float round-off
-    d = PARAMS.flywheel_diameter
-    dt = (target - I_TRUE) * 32.0 / (PARAMS.density * math.pi * d**4)
+    # a disc's polar inertia: rho pi d^4 t / 32; the rear stub runs to the
+    # flywheel's mid-plane and its stretch inside the disc is the disc's
+    # (the drawing counted once, issue 12 item 5), so half of any added
+    # thickness covers stub that no longer counts on its own: the thickness
+    # change is (target - I) 32 / (rho pi (d_f^4 - d_j^4 / 2)); 1e-9
+    # relative: float round-off
+    d, d_j = PARAMS.flywheel_diameter, PARAMS.journal_diameter
+    dt = (target - I_TRUE) * 32.0 / (PARAMS.density * math.pi * (d**4 - d_j**4 / 2))
     assert new.flywheel_thickness == pytest.approx(PARAMS.flywheel_thickness + dt, rel=1e-9)
     assert new.crankshaft_inertia == pytest.approx(target, rel=1e-9)
     assert new.replace(flywheel_thickness=PARAMS.flywheel_thickness) == PARAMS

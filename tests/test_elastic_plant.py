@@ -39,11 +39,32 @@ def test_default_is_elastic(plant):
 
 
 def test_lowest_three_frequencies_match_beam_fe(plant, fe_modes):
-    # issue 3: within 3 % of a Timoshenko grillage FE of the same shaft
+    # issue 3: within 3 % of a Timoshenko grillage FE of the same drawing
+    # (tests/reference: its own reading of the drawing, elastic junction
+    # zones, the variant the lumping approximates). 3 %: the lumping's
+    # discretisation with 2 sub-elements per member (rotary inertia and
+    # shear lumped per segment), measured +0.1, 0.0, +1.7 % on modes 1-3
+    # after issue 12 item 5; mode 3 (flywheel-stub bending) is the worst.
     f = plant.modes().frequencies_hz[:3]
     ref = fe_modes.frequencies_hz[:3]
     assert np.all(np.abs(f / ref - 1) < 0.03), (f, ref)
     assert np.all(np.diff(plant.modes().frequencies_hz) >= 0)
+
+
+def test_modes_4_5_match_beam_fe_and_the_lumping_is_the_elastic_junction_variant(
+        plant, fe_modes):
+    # modes 4 (gear rocking) and 5 (gear against throw, torsion) within 3 %
+    # too (measured +0.8, +0.1 %); and the lumping approximates the FE's
+    # elastic-junction variant, not the rigid one: the rigid journal/pin
+    # stretches inside the webs put the torsion modes 12 % (mode 2) and
+    # 10 % (mode 5) higher, far outside the lumping's 3 %.
+    f = plant.modes().frequencies_hz[:5]
+    ref = fe_modes.frequencies_hz[:5]
+    assert np.all(np.abs(f / ref - 1) < 0.03), (f, ref)
+    rigid = fe.crank_modes(_geometry(P0), elements_per_member=8,
+                           junctions="rigid").frequencies_hz[:5]
+    for k in (1, 4):
+        assert abs(f[k] / ref[k] - 1) < 0.03 < abs(f[k] / rigid[k] - 1)
 
 
 def test_frequencies_converge_with_refinement(plant):
@@ -214,10 +235,10 @@ def test_stiffened_joints_recover_rigid_motion():
 @pytest.mark.slow
 def test_firing_1432_rpm_elastic_signals():
     # one firing cycle at 1432 rpm: the elastic part of y1 and of its
-    # acceleration (Fig. 14's cause); measured at 0.5 % modal damping:
-    # |y1 - theta| up to 1.34 mrad, elastic acceleration amplitude
-    # 1150 rad/s^2 against 1300 rad/s^2 of theta_ddot (ratio 0.88), q1 1.11,
-    # q2 1.11, q3 0.13 mrad
+    # acceleration (Fig. 14's cause); measured at 0.5 % modal damping
+    # (after issue 12 item 5, default start): |y1 - theta| up to 1.34 mrad,
+    # elastic acceleration amplitude 1060 rad/s^2 against 1290 rad/s^2 of
+    # theta_ddot (ratio 0.82), q1 1.11, q2 1.34, q3 0.12 mrad
     plant = CrankSlider(P0)
     r = simulate(plant, (0.0, 4 * math.pi / 150.0), theta_dot0=150.0, load=31.0,
                  output_step_deg=0.25)

@@ -51,7 +51,8 @@ Sections:
 Rotary inertia per length: ``rho I`` for the bending-slope rotation, the polar
 mass moment for the torsion rotation.
 
-Rigid bodies (gear disk, flywheel disk, two counterweight boxes) are attached
+Rigid bodies (gear disk, flywheel disk, two counterweight boxes, the webs'
+tip pads and necks: circular strips integrated by quadrature) are attached
 rigidly to a node with an offset ``c = (cx, 0, 0)``.  Their centre moves
 ``w_c = w + cx theta_z`` and, with the inertia tensor about their own centre
 ``diag(Ixx, Iyy, Izz)`` and angular velocity ``(theta_x', 0, theta_z')``,
@@ -74,8 +75,13 @@ comes out at ~1e-4 Hz with 8 elements per member (growing roughly in
 proportion to the number of elements, from round-off in the stiffness); the
 first elastic mode is above 200 Hz.
 
-Members are elastic over their full centre-line length up to the centre-line
-intersections (no rigid zones at the junctions), as in the package.
+The drawing is read on its own terms (see the comment above
+:data:`JOURNAL_MEMBERS`): every point of the drawn solid counted once, the
+webs with their rounded tip pads beyond the pin axis and the necks to the
+counterweights, and the junction zones (shaft line and pin inside the webs,
+shaft inside the disks) in two variants, elastic with their own section or
+rigid, computed side by side to bracket how much that modelling choice
+moves the modes.  Nothing here is taken from the package under test.
 """
 
 from __future__ import annotations
@@ -84,6 +90,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.integrate
 import scipy.linalg
 
 DOFS_PER_NODE = 3
@@ -194,21 +201,51 @@ class CrankGeometry:
         return self.material.shear_modulus
 
     def node_positions(self) -> dict[str, tuple[float, float]]:
-        """Named nodes as ``name -> (x, z)``."""
-        r = self.crank_radius
-        z_a1 = self.journal_length / 2.0 + self.web_thickness / 2.0
-        z_a2 = z_a1 + self.web_thickness + self.pin_length
-        z_b2 = z_a2 + self.web_thickness / 2.0 + self.journal_length / 2.0
+        """Named nodes as ``name -> (x, z)``.
+
+        The drawing, read along the shaft axis z from main bearing 1 (z = 0,
+        the middle of journal 1): the gear disk, its mid-plane ``G`` at
+        ``-gear_overhang``, its rear face ``Gf``; journal 1 up to the front
+        face of web 1 (``J1``, z = journal_length / 2); web 1, mid-plane
+        ``A1`` on the axis, ``C1`` on the pin axis (x = r); the crank pin
+        between the webs' inner faces ``P1`` and ``P2``; web 2 (``C2``,
+        ``A2``); journal 2 from the web's rear face ``J2``, its middle ``B2``
+        (main bearing 2); the flywheel's front face ``Ff`` and mid-plane
+        ``F`` at ``flywheel_overhang`` behind ``B2``.
+        """
+        r, t = self.crank_radius, self.web_thickness
+        z_j1 = self.journal_length / 2.0
+        z_a1 = z_j1 + t / 2.0
+        z_a2 = z_a1 + t + self.pin_length
+        z_b2 = z_a2 + t / 2.0 + self.journal_length / 2.0
+        z_g, z_f = -self.gear_overhang, z_b2 + self.flywheel_overhang
         return {
-            "G": (0.0, -self.gear_overhang),
+            "G": (0.0, z_g),
+            "Gf": (0.0, z_g + self.gear_thickness / 2.0),
             "B1": (0.0, 0.0),
+            "J1": (0.0, z_j1),
             "A1": (0.0, z_a1),
             "C1": (r, z_a1),
+            "P1": (r, z_a1 + t / 2.0),
+            "P2": (r, z_a2 - t / 2.0),
             "C2": (r, z_a2),
             "A2": (0.0, z_a2),
+            "J2": (0.0, z_a2 + t / 2.0),
             "B2": (0.0, z_b2),
-            "F": (0.0, z_b2 + self.flywheel_overhang),
+            "Ff": (0.0, z_f - self.flywheel_thickness / 2.0),
+            "F": (0.0, z_f),
         }
+
+    def check_drawing(self) -> None:
+        """Refuse a drawing whose parts overlap in ways this model does not cover."""
+        if self.gear_overhang - self.gear_thickness / 2 < self.journal_length / 2:
+            raise ValueError("the gear disk reaches into journal 1")
+        if self.flywheel_overhang - self.flywheel_thickness / 2 < self.journal_length / 2:
+            raise ValueError("the flywheel disk reaches into journal 2")
+        if self.web_width < max(self.journal_diameter, self.pin_diameter):
+            raise ValueError("the web is narrower than the journal or the pin")
+        if self.counterweight_width < self.journal_diameter:
+            raise ValueError("the counterweight is narrower than the journal")
 
 
 # --------------------------------------------------------------------------
@@ -216,13 +253,21 @@ class CrankGeometry:
 # --------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Member:
-    """Straight elastic member between two named nodes."""
+    """Straight elastic member between two named nodes.
+
+    ``massive=False``: the member's material belongs to another part (a
+    journal's stretch inside a web, a stub's inside a disk): stiffness only.
+    A massless member is one element whatever the mesh (a massless
+    Timoshenko element is exact for the nodal loads it then carries, and an
+    interior node without mass would make the mass matrix singular).
+    """
 
     name: str
     start: str
     end: str
     section: Section
     group: str  # e.g. "journal", "pin", "web"
+    massive: bool = True
 
 
 @dataclass(frozen=True)
@@ -279,6 +324,9 @@ class FrameModel:
     mass: np.ndarray
     elements: list[ElementRecord]
     members: list[Member]
+    #: (slave node index, master node index): the slave moves rigidly with
+    #: the master (a rigid junction zone); see :func:`rigid_link_transform`.
+    rigid_links: list[tuple[int, int]] = field(default_factory=list)
 
     @property
     def n_dofs(self) -> int:
@@ -434,11 +482,14 @@ def build_frame(
     bodies: list[RigidBody],
     material: Material,
     elements_per_member: int | dict[str, int] = 8,
+    rigid_links: list[tuple[str, str]] | tuple = (),
 ) -> FrameModel:
     """Assemble a grillage from named nodes, members and rigid bodies.
 
-    Every member is split into ``elements_per_member`` equal elements (an int
-    for all members, or a dict member name -> count).
+    Every massive member is split into ``elements_per_member`` equal elements
+    (an int for all members, or a dict member name -> count); a massless one
+    is one element. ``rigid_links``: (slave, master) node names, the slave
+    carried rigidly by the master (no element between them).
     """
     names = list(nodes)
     node_index = {n: i for i, n in enumerate(names)}
@@ -453,6 +504,8 @@ def build_frame(
         )
         if n_el < 1:
             raise ValueError("elements_per_member must be >= 1")
+        if not mem.massive:
+            n_el = 1
         p0 = np.array(nodes[mem.start])
         p1 = np.array(nodes[mem.end])
         chain = [node_index[mem.start]]
@@ -471,6 +524,8 @@ def build_frame(
             kb, ks, kt, me = grillage_element(
                 tuple(node_xz[a]), tuple(node_xz[b]), mem.section, material
             )
+            if not mem.massive:
+                me = np.zeros_like(me)
             dofs = np.r_[DOFS_PER_NODE * a + np.arange(3), DOFS_PER_NODE * b + np.arange(3)]
             ix = np.ix_(dofs, dofs)
             K[ix] += kb + ks + kt
@@ -480,7 +535,35 @@ def build_frame(
         i = node_index[body.node]
         d = DOFS_PER_NODE * i + np.arange(3)
         M[np.ix_(d, d)] += rigid_body_mass(body)
-    return FrameModel(node_xz, node_index, K, M, records, list(members))
+    links = [(node_index[s], node_index[m]) for s, m in rigid_links]
+    slaves = [s for s, _ in links]
+    if len(set(slaves)) != len(slaves) or set(slaves) & {m for _, m in links}:
+        raise ValueError("a node is slaved twice, or a slave is also a master")
+    return FrameModel(node_xz, node_index, K, M, records, list(members), links)
+
+
+def rigid_link_transform(model: FrameModel) -> tuple[np.ndarray, np.ndarray]:
+    """(T, independent DOFs): u_full = T u_independent for the rigid links.
+
+    A slave node s carried by master m: theta_x, theta_z equal, and
+    ``w_s = w_m + theta_z,m (x_s - x_m) - theta_x,m (z_s - z_m)`` (the y
+    component of theta x r, theta = (theta_x, 0, theta_z)).
+    """
+    n = model.n_dofs
+    t = np.eye(n)
+    slave_dofs = []
+    for s, m in model.rigid_links:
+        dx, dz = model.node_xz[s] - model.node_xz[m]
+        rows = DOFS_PER_NODE * s + np.arange(3)
+        t[rows, :] = 0.0
+        t[DOFS_PER_NODE * s + W, DOFS_PER_NODE * m + W] = 1.0
+        t[DOFS_PER_NODE * s + W, DOFS_PER_NODE * m + TZ] = dx
+        t[DOFS_PER_NODE * s + W, DOFS_PER_NODE * m + TX] = -dz
+        t[DOFS_PER_NODE * s + TX, DOFS_PER_NODE * m + TX] = 1.0
+        t[DOFS_PER_NODE * s + TZ, DOFS_PER_NODE * m + TZ] = 1.0
+        slave_dofs.extend(rows)
+    keep = np.setdiff1d(np.arange(n), slave_dofs)
+    return t[:, keep], keep
 
 
 def solve_modes(
@@ -504,23 +587,26 @@ def solve_modes(
     problem.  Rotations are also scaled by a model length; neither step
     changes the exact solution.
     """
+    tr, indep = rigid_link_transform(model)
     fixed = np.zeros(model.n_dofs, dtype=bool)
     fixed[np.asarray(fixed_dofs, dtype=int)] = True
-    free = np.flatnonzero(~fixed)
+    if np.any(fixed & ~np.isin(np.arange(model.n_dofs), indep)):
+        raise ValueError("a fixed DOF belongs to a slave node: hold its master instead")
+    cols = np.flatnonzero(~fixed[indep])
+    tf = tr[:, cols]
     extent = np.ptp(model.node_xz, axis=0).max()
     scale = np.ones(model.n_dofs)
     scale[np.arange(model.n_dofs) % DOFS_PER_NODE != W] = 1.0 / max(extent, 1e-12)
-    s = scale[free]
-    Kf = model.stiffness[np.ix_(free, free)] * np.outer(s, s)
-    Mf = model.mass[np.ix_(free, free)] * np.outer(s, s)
+    s = scale[indep][cols]
+    Kf = (tf.T @ model.stiffness @ tf) * np.outer(s, s)
+    Mf = (tf.T @ model.mass @ tf) * np.outer(s, s)
     if shift is None:
         shift = 1e-8 * np.trace(Kf) / np.trace(Mf)
     mu, vec = scipy.linalg.eigh(Mf, Kf + shift * Mf)
     mu, vec = mu[::-1], vec[:, ::-1]
     lam = 1.0 / mu - shift
     vec = vec / np.sqrt(np.einsum("ij,ik,kj->j", vec, Mf, vec))
-    phi = np.zeros((model.n_dofs, len(lam)))
-    phi[free] = vec * s[:, None]
+    phi = tf @ (vec * s[:, None])
     freq = np.sign(lam) * np.sqrt(np.abs(lam)) / (2.0 * math.pi)
     return freq, phi
 
@@ -528,56 +614,161 @@ def solve_modes(
 # --------------------------------------------------------------------------
 # The crankshaft
 # --------------------------------------------------------------------------
-JOURNAL_MEMBERS = ("G-B1", "B1-A1", "A2-B2", "B2-F")
-PIN_MEMBERS = ("C1-C2",)
+# The drawn solid, every point counted once:
+#
+# * gear and flywheel: solid disks (mid-planes G, F);
+# * shaft line (diameter d_j): from the gear's rear face Gf to web 1's front
+#   face J1, and from web 2's rear face J2 to the flywheel's front face Ff
+#   (stub and journal are one cylinder);
+# * crank pin (d_p) between the webs' inner faces P1, P2;
+# * each web, thickness t about its mid-plane, outline in (x, y): the plate
+#   0 <= x <= r, |y| <= b/2; the tip pad, the half disk of diameter b beyond
+#   the pin axis (x > r); the neck, the strip -min(c_off, d_j/2) < x < 0 of
+#   the journal-diameter disk on the axis, joining the plate to the
+#   counterweight box -(c_off + c_len) < x < -c_off, |y| <= c_w/2.
+#   The journal's and the pin's sections over the web thickness lie inside
+#   this outline (b >= d_j, d_p; c_w >= d_j), so they add nothing.
+#
+# Beam model of it: the shaft line and the pin are beams of their section up
+# to the webs' (and disks') mid-planes, the webs beams of the plate section
+# from the axis to the pin axis, the rest rigid bodies: disks at G and F,
+# counterweights and necks at A1/A2, tip pads at C1/C2. The stretches of the
+# shaft line and the pin inside a web (J1-A1, C1-P1, P2-C2, A2-J2: the
+# "junctions") and of the shaft inside a disk (Gf-G, Ff-F: the "hubs") carry
+# no mass (the web or disk holds it) and are either elastic with the
+# journal's or pin's section ("elastic") or rigid ("rigid"): the two ends of
+# the bracket of how the junction zone is modelled.
+JunctionModel = str  # "elastic" or "rigid"
+JOURNAL_MEMBERS = ("G-Gf", "Gf-B1", "B1-J1", "J1-A1", "A2-J2", "J2-B2", "B2-Ff", "Ff-F")
+PIN_MEMBERS = ("C1-P1", "P1-P2", "P2-C2")
 WEB_MEMBERS = ("A1-C1", "A2-C2")
+JUNCTION_MEMBERS = ("J1-A1", "C1-P1", "P2-C2", "A2-J2")
+HUB_MEMBERS = ("G-Gf", "Ff-F")
 SENSOR_NODES = ("G", "B1", "F")
+# zone member -> (slave, master) node when the zone is rigid
+_RIGID_ZONE = {"G-Gf": ("Gf", "G"), "J1-A1": ("J1", "A1"), "C1-P1": ("P1", "C1"),
+               "P2-C2": ("P2", "C2"), "A2-J2": ("J2", "A2"), "Ff-F": ("Ff", "F")}
 
 
-def crank_members(geom: CrankGeometry) -> list[Member]:
+def _check_variant(name: str, value: str) -> None:
+    if value not in ("elastic", "rigid"):
+        raise ValueError(f"{name} must be 'elastic' or 'rigid', got {value!r}")
+
+
+def crank_members(
+    geom: CrankGeometry, junctions: JunctionModel = "elastic", hubs: JunctionModel = "elastic"
+) -> tuple[list[Member], list[tuple[str, str]]]:
+    """Members and rigid links (slave, master) of the beam model of the drawing."""
+    _check_variant("junctions", junctions)
+    _check_variant("hubs", hubs)
     nu = geom.poisson_ratio
     journal = circular_section(geom.journal_diameter, nu)
     pin = circular_section(geom.pin_diameter, nu)
     web = web_section(geom.web_width, geom.web_thickness, nu)
-    return [
-        Member("G-B1", "G", "B1", journal, "journal"),
-        Member("B1-A1", "B1", "A1", journal, "journal"),
+    members = [
+        Member("G-Gf", "G", "Gf", journal, "journal", massive=False),
+        Member("Gf-B1", "Gf", "B1", journal, "journal"),
+        Member("B1-J1", "B1", "J1", journal, "journal"),
+        Member("J1-A1", "J1", "A1", journal, "journal", massive=False),
         Member("A1-C1", "A1", "C1", web, "web"),
-        Member("C1-C2", "C1", "C2", pin, "pin"),
+        Member("C1-P1", "C1", "P1", pin, "pin", massive=False),
+        Member("P1-P2", "P1", "P2", pin, "pin"),
+        Member("P2-C2", "P2", "C2", pin, "pin", massive=False),
         # web 2 runs C2 -> A2 physically; orientation does not matter, A2 -> C2
         # keeps both webs along +x.
         Member("A2-C2", "A2", "C2", web, "web"),
-        Member("A2-B2", "A2", "B2", journal, "journal"),
-        Member("B2-F", "B2", "F", journal, "journal"),
+        Member("A2-J2", "A2", "J2", journal, "journal", massive=False),
+        Member("J2-B2", "J2", "B2", journal, "journal"),
+        Member("B2-Ff", "B2", "Ff", journal, "journal"),
+        Member("Ff-F", "Ff", "F", journal, "journal", massive=False),
     ]
+    rigid = {m for m, v in ((JUNCTION_MEMBERS, junctions), (HUB_MEMBERS, hubs)) if v == "rigid"}
+    rigid_names = {n for group in rigid for n in group}
+    links = [_RIGID_ZONE[n] for n in rigid_names]
+    return [m for m in members if m.name not in rigid_names], sorted(links)
+
+
+def _strip_integrals(radius: float, x0: float, x1: float) -> tuple[float, float, float, float]:
+    """Area, int x dA, int x^2 dA, int y^2 dA of the part x0 <= x <= x1 of a disk.
+
+    By quadrature (scipy.integrate.quad) of the chord 2 sqrt(R^2 - x^2), x
+    measured from the disk centre; the tests compare with closed forms.
+    """
+    def chord(x):
+        return 2.0 * math.sqrt(max(radius**2 - x * x, 0.0))
+
+    def quad(f):
+        return scipy.integrate.quad(f, x0, x1, epsabs=0.0, epsrel=1e-13, limit=200)[0]
+
+    area = quad(chord)
+    sx = quad(lambda x: x * chord(x))
+    sxx = quad(lambda x: x * x * chord(x))
+    syy = quad(lambda x: chord(x) ** 3 / 12.0)  # int_{-c/2}^{c/2} y^2 dy = c^3 / 12
+    return area, sx, sxx, syy
+
+
+def strip_body(
+    name: str, node: str, radius: float, x0: float, x1: float, thickness: float,
+    density: float, centre_x: float = 0.0,
+) -> RigidBody:
+    """Rigid body: the strip x0 <= x <= x1 of a disk (radius, thickness along z).
+
+    ``centre_x``: x of the disk centre relative to ``node``.
+    """
+    area, sx, sxx, syy = _strip_integrals(radius, x0, x1)
+    m = density * thickness * area
+    xc = sx / area
+    i_xx_local = density * thickness * (sxx - area * xc**2)  # int (x - xc)^2 dm
+    i_yy_local = density * thickness * syy  # int y^2 dm
+    i_zz_local = m * thickness**2 / 12.0  # int z^2 dm
+    return RigidBody(
+        name,
+        node,
+        m,
+        ixx=i_yy_local + i_zz_local,
+        izz=i_xx_local + i_yy_local,
+        offset_x=centre_x + xc,
+        iyy=i_xx_local + i_zz_local,
+    )
 
 
 def crank_bodies(geom: CrankGeometry) -> list[RigidBody]:
-    rho = geom.density
+    """Gear, flywheel, counterweights, the webs' tip pads and necks."""
+    rho, t = geom.density, geom.web_thickness
     cw_offset = -(geom.counterweight_offset + geom.counterweight_radial_length / 2.0)
     cw = dict(
         ax=geom.counterweight_radial_length,
         by=geom.counterweight_width,
-        cz=geom.web_thickness,
+        cz=t,
         offset_x=cw_offset,
         density=rho,
     )
-    return [
+    r_pad, r_neck = geom.web_width / 2.0, geom.journal_diameter / 2.0
+    neck = min(geom.counterweight_offset, r_neck)
+    bodies = [
         disk_body("gear", "G", geom.gear_diameter, geom.gear_thickness, rho),
         disk_body("flywheel", "F", geom.flywheel_diameter, geom.flywheel_thickness, rho),
         box_body("counterweight1", "A1", **cw),
         box_body("counterweight2", "A2", **cw),
     ]
+    for i in (1, 2):
+        bodies.append(strip_body(f"tip_pad{i}", f"C{i}", r_pad, 0.0, r_pad, t, rho))
+        bodies.append(strip_body(f"neck{i}", f"A{i}", r_neck, -neck, 0.0, t, rho))
+    return bodies
 
 
-def crank_model(geom: CrankGeometry, elements_per_member: int = 8) -> FrameModel:
-    return build_frame(
-        geom.node_positions(),
-        crank_members(geom),
-        crank_bodies(geom),
-        geom.material,
-        elements_per_member,
-    )
+def crank_model(
+    geom: CrankGeometry,
+    elements_per_member: int = 8,
+    junctions: JunctionModel = "elastic",
+    hubs: JunctionModel = "elastic",
+) -> FrameModel:
+    """The assembled beam model of the drawing (see the comment above)."""
+    geom.check_drawing()
+    members, links = crank_members(geom, junctions, hubs)
+    nodes = geom.node_positions()
+    return build_frame(nodes, members, crank_bodies(geom), geom.material,
+                       elements_per_member, links)
 
 
 def bearing_dofs(model: FrameModel) -> list[int]:
@@ -591,6 +782,20 @@ def rigid_rotation_vector(model: FrameModel) -> np.ndarray:
     v[TZ::DOFS_PER_NODE] = 1.0
     v[W::DOFS_PER_NODE] = model.node_xz[:, 0]
     return v
+
+
+def rigid_vectors(model: FrameModel) -> dict[str, np.ndarray]:
+    """Rigid motions: ``w`` (unit translation along y), ``rx``, ``rz`` (unit
+    rotations about the x and z axes through main bearing 1)."""
+    n = model.n_dofs
+    z = model.node_xz[:, 1]
+    w = np.zeros(n)
+    w[W::DOFS_PER_NODE] = 1.0
+    rx = np.zeros(n)
+    rx[TX::DOFS_PER_NODE] = 1.0
+    rx[W::DOFS_PER_NODE] = -z
+    rz = rigid_rotation_vector(model)
+    return {"w": w, "rx": rx, "rz": rz}
 
 
 # --------------------------------------------------------------------------
@@ -764,8 +969,14 @@ def crank_modes(
     elements_per_member: int = 8,
     n_modes: int | None = None,
     zero_tol_hz: float = 1e-3,
+    junctions: JunctionModel = "elastic",
+    hubs: JunctionModel = "elastic",
 ) -> ModalResult:
     """Natural frequencies and modes of the crankshaft (w held at B1 and B2).
+
+    ``junctions`` / ``hubs``: the stretches of shaft line and pin inside the
+    webs / of the shaft inside the gear and flywheel, elastic with their own
+    section or rigid (see the comment above :data:`JOURNAL_MEMBERS`).
 
     The rigid rotation about z (the modes below ``zero_tol_hz`` in absolute
     value) is removed; ``n_modes`` limits the number of modes returned (all by
@@ -773,7 +984,7 @@ def crank_modes(
     >= 0 (or, if it vanishes, the largest |w| is positive).
     """
     geom = CrankGeometry() if geom is None else geom
-    model = crank_model(geom, elements_per_member)
+    model = crank_model(geom, elements_per_member, junctions, hubs)
     freq, phi = solve_modes(model, bearing_dofs(model))
     rigid = np.abs(freq) < zero_tol_hz
     keep = np.flatnonzero(~rigid)
@@ -808,13 +1019,14 @@ def crank_modes(
 # --------------------------------------------------------------------------
 # Torsional stiffness of one crank throw
 # --------------------------------------------------------------------------
-THROW_MEMBERS = ("B1-A1", "A1-C1", "C1-C2", "A2-C2", "A2-B2")
+THROW_MEMBERS = ("B1-J1", "J1-A1", "A1-C1", "C1-P1", "P1-P2", "P2-C2", "A2-C2", "A2-J2",
+                 "J2-B2")
 
 
 def throw_model(geom: CrankGeometry, elements_per_member: int = 1) -> FrameModel:
     """The throw between the main-bearing nodes B1 and B2, without rigid bodies."""
-    nodes = {k: v for k, v in geom.node_positions().items() if k not in ("G", "F")}
-    members = [m for m in crank_members(geom) if m.name in THROW_MEMBERS]
+    nodes = {k: v for k, v in geom.node_positions().items() if k not in ("G", "Gf", "Ff", "F")}
+    members = [m for m in crank_members(geom)[0] if m.name in THROW_MEMBERS]
     return build_frame(nodes, members, [], geom.material, elements_per_member)
 
 

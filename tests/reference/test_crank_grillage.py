@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from . import drawing
 from .crank_grillage import (
     TX,
     TZ,
@@ -18,11 +19,13 @@ from .crank_grillage import (
     build_frame,
     circular_section,
     crank_bodies,
+    crank_members,
     crank_model,
     crank_modes,
     grillage_element,
     przemieniecki_stiffness,
     rigid_rotation_vector,
+    rigid_vectors,
     solve_modes,
     throw_torsional_stiffness_beam_theory,
     throw_torsional_stiffness_fe,
@@ -227,25 +230,90 @@ def test_crank_without_supports_has_three_zero_modes():
     assert freq[3] > 10.0
 
 
-def test_rigid_rotation_inertia_equals_polar_inertia_of_the_shaft():
-    # The consistent mass integrates a rigid rotation exactly, so r^T M r must
-    # equal the polar moment of inertia about z computed by hand (1e-12 rel).
+def test_closed_forms_of_the_drawing_agree_with_each_other():
+    # The strip formula over [0, R] is the half disk, over [-R, R] the full
+    # disk (a cylinder); its area over [-R, R] is pi R^2. Rounding: 1e-12.
+    R, t, rho = 0.04, 0.02, 7850.0
+    m_s, c_s, i_s = drawing.disk_strip(rho, R, t, 0.0, R, 0.0)
+    m_h, c_h, i_h = drawing.half_disk(rho, R, t, 0.0, 0.0)
+    assert m_s == pytest.approx(m_h, rel=1e-12)
+    assert np.allclose(c_s, c_h, rtol=1e-12, atol=1e-15)
+    assert np.allclose(i_s, i_h, rtol=1e-12, atol=1e-15)
+    m_f, c_f, i_f = drawing.disk_strip(rho, R, t, -R, R, 0.0)
+    m_c, c_c, i_c = drawing.cylinder_z(rho, 2 * R, -t / 2, t / 2)
+    assert m_f == pytest.approx(m_c, rel=1e-12)
+    assert np.allclose(i_f, i_c, rtol=1e-12, atol=1e-15)
+
+
+def _drawing_moments(model):
+    """Mass, static moments and inertias the FE mass matrix gives for rigid motions."""
+    v = rigid_vectors(model)
+    M = model.mass
+    return {
+        "mass": v["w"] @ M @ v["w"],
+        "m_x": v["w"] @ M @ v["rz"],  # sum m x: velocity x under a rotation about z
+        "m_z": -(v["w"] @ M @ v["rx"]),  # sum m z
+        "i_zz": v["rz"] @ M @ v["rz"],
+        "i_xx": v["rx"] @ M @ v["rx"],
+        "i_xz": v["rx"] @ M @ v["rz"],  # the tensor's xz entry, -int x z dm
+    }
+
+
+@pytest.mark.parametrize("junctions,hubs", [("elastic", "elastic"), ("rigid", "rigid")])
+def test_fe_mass_matrix_has_the_drawings_mass_and_moments(junctions, hubs):
+    # The consistent Timoshenko mass integrates a rigid motion exactly, the
+    # rigid bodies are exact, and every point of the drawing is counted once
+    # (junction zones massless): mass, static moments and inertias about
+    # main bearing 1 must equal the hand closed forms of the drawing
+    # (tests/reference/drawing.py: cylinders, boxes, half disks, circular
+    # strips). Tolerance 1e-10 relative: the tip pads and necks are
+    # integrated by quadrature in the FE (epsrel 1e-13), the rest is rounding.
     g = CrankGeometry()
-    model = crank_model(g, 3)
-    r = rigid_rotation_vector(model)
-    rho = g.density
-    nodes = g.node_positions()
-    j = circular_section(g.journal_diameter, g.poisson_ratio)
-    p = circular_section(g.pin_diameter, g.poisson_ratio)
-    web = web_section(g.web_width, g.web_thickness, g.poisson_ratio)
-    journal_len = nodes["F"][1] - nodes["G"][1] - (nodes["A2"][1] - nodes["A1"][1])
-    pin_len = nodes["C2"][1] - nodes["C1"][1]
-    expected = rho * j.polar_moment * journal_len
-    expected += rho * pin_len * (p.polar_moment + p.area * g.crank_radius**2)
-    expected += 2 * rho * (web.area * g.crank_radius**3 / 3 + web.inertia * g.crank_radius)
-    for b in crank_bodies(g):
-        expected += b.izz + b.mass * b.offset_x**2
-    assert r @ model.mass @ r == pytest.approx(expected, rel=1e-12)
+    m, com, tensor = drawing.drawing_totals(g)
+    got = _drawing_moments(crank_model(g, 3, junctions=junctions, hubs=hubs))
+    assert got["mass"] == pytest.approx(m, rel=1e-10)
+    assert got["m_x"] == pytest.approx(m * com[0], rel=1e-10)
+    assert got["m_z"] == pytest.approx(m * com[2], rel=1e-10)
+    assert got["i_zz"] == pytest.approx(tensor[2, 2], rel=1e-10)
+    assert got["i_xx"] == pytest.approx(tensor[0, 0], rel=1e-10)
+    assert got["i_xz"] == pytest.approx(tensor[0, 2], rel=1e-10)
+    # and the drawing is not the old double-counting lumping: 27.66 kg had
+    # the journal and pin stretches inside the webs and the stubs inside the
+    # disks twice, and no tip pads or necks (4 x 0.125 + 0.375 - 2 x 0.395
+    # - 2 x 0.068 kg); 27.71 kg from the closed forms, 0.01 kg bound
+    assert m == pytest.approx(27.712, abs=0.01)
+
+
+def test_rigid_junctions_only_raise_frequencies():
+    # Making a zone rigid constrains the same masses (the zone carries none):
+    # by the min-max principle every frequency can only rise. Tolerance:
+    # 1e-9 relative (eigensolver rounding).
+    g = CrankGeometry()
+    base = crank_modes(g, 4, n_modes=6).frequencies_hz
+    for kw in ({"junctions": "rigid"}, {"hubs": "rigid"}, {"junctions": "rigid", "hubs": "rigid"}):
+        f = crank_modes(g, 4, n_modes=6, **kw).frequencies_hz
+        assert np.all(f >= base * (1 - 1e-9)), (kw, f, base)
+        assert f[1] > base[1] * 1.05  # and the torsion mode feels it (measured 12-29 %)
+    with pytest.raises(ValueError, match="junctions"):
+        crank_modes(g, 4, junctions="stiff")
+
+
+def test_tip_pad_lowers_the_torsion_mode():
+    # The overhang beyond the pin axis (half the web width) adds polar
+    # inertia to the throw; removing it (density of the pads -> 0 is not a
+    # parameter, so compare with the pads' bodies dropped) must raise the
+    # first torsion mode, by roughly its inertia share: the issue quotes
+    # 10-15 % for the beam model; measured here 12.3 % (1218 -> 1085 Hz),
+    # bound 5-20 %.
+    g = CrankGeometry()
+    model = crank_model(g, 4)
+    members, links = crank_members(g)
+    bodies = [b for b in crank_bodies(g) if not b.name.startswith("tip_pad")]
+    bare = build_frame(g.node_positions(), members, bodies, g.material, 4, links)
+    f_pad = solve_modes(model, bearing_dofs(model))[0]
+    f_bare = solve_modes(bare, bearing_dofs(bare))[0]
+    k = 2  # index 0 is the rigid rotation; 1 flywheel rocking; 2 torsion
+    assert 1.05 < f_bare[k] / f_pad[k] < 1.20
 
 
 def test_energy_fractions_sum_to_one_and_sensors_are_reported():
