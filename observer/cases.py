@@ -4,8 +4,9 @@ Case 1 starts the detailed (elastic) plant at 73.3 rad/s (700 rpm), case 2 at
 150 rad/s (1432 rpm), both under a constant load that slows the engine by
 10-15 % over four engine cycles (firing, built-in diesel trace). The sensors
 y1, y2, y3 are sampled at 100 kHz (0.044 deg of crank angle at 700 rpm, 0.086
-deg at 1432 rpm: 84 samples per period of the nominal model's faster mode at
-1.19 kHz; the observer's fastest pole, 2.25e4 rad/s, is integrated with RK4
+deg at 1432 rpm: 92 samples per period of the nominal model's faster mode at
+1.085 kHz, 84 at the 1.19 kHz it had before the mass-model fix; the
+observer's fastest pole, 2.25e4 rad/s, is integrated with RK4
 sub-steps of at most 22 us, so one per sample), noise-free as in the paper. The observer starts at
 theta_dot = 100 and 125 rad/s and q1 = q2 = 5e-5 (the paper's x_r(0)).
 

@@ -145,6 +145,10 @@ class NominalModel:
         y = Cbar (theta, q1, q2) from the nominal mode shapes at the stations.
     cbar_condition : float
     frequencies_hz : ndarray, shape (2,)
+    residual_flexibility : ndarray, shape (3, 2)
+        rad/(N m): the left-out modes' quasi-static deflection of y1, y2, y3
+        per unit torque on the throw and at the flywheel
+        (:meth:`quasi_static_deflection`).
     """
 
     def __init__(self, engine: EngineParameters, *, factor: float = 0.8,
@@ -169,6 +173,7 @@ class NominalModel:
         self.cbar_condition = float(np.linalg.cond(self.cbar))
         self._cbar_inv = np.linalg.inv(self.cbar)
         self.all_frequencies_hz = md.frequencies_hz
+        self.residual_flexibility = self._residual_flexibility(md, idx)
         rigid = CrankSlider(params, elastic=False)
         self.rigid = rigid
         tab = _rigid_tables(rigid, n_table)
@@ -196,6 +201,58 @@ class NominalModel:
         g, f, j1 = st["gear"], st["flywheel"], st["journal1"]
         return np.array([[1.0, g[i], g[j]], [1.0, f[i], f[j]],
                          [0.0, g[i] - j1[i], g[j] - j1[j]]])
+
+    @staticmethod
+    def _residual_flexibility(md, keep) -> np.ndarray:
+        """(3, 2) rad/(N m): sensors y1, y2, y3 per unit torque on the throw
+        (column 0) and at the flywheel (column 1) from the quasi-static
+        deflection of every crankshaft mode the model leaves out,
+        sum_k Phi_k(sensor) Phi_k(input) / (mu_k omega_k^2)."""
+        st, mu = md.stations, md.modal_masses
+        w2 = (2 * math.pi * md.frequencies_hz) ** 2
+        rest = np.array([k for k in range(w2.size) if k not in keep], dtype=int)
+
+        def flex(station, inp):
+            return float(np.sum(st[station][rest] * st[inp][rest] / (mu[rest] * w2[rest])))
+
+        return np.array([[flex(s, i) for i in ("pin", "flywheel")] for s in ("gear", "flywheel")]
+                        + [[flex("gear", i) - flex("journal1", i) for i in ("pin", "flywheel")]])
+
+    def quasi_static_deflection(self, theta, theta_dot, theta_ddot, p_gas, t_load
+                                ) -> np.ndarray:
+        """What the left-out modes add to the sensors, quasi-statically (static correction).
+
+        The measured states x_m = Cbar^-1 y (eq. 15) assume that only the two
+        retained modes deflect the shaft. The others respond to the throw's
+        torque and the load quasi-statically (they lie far above the forcing):
+        y_left_out = R (Q_throw, -T_load), R = :attr:`residual_flexibility`,
+        Q_throw = -p_gas A dx/dphi + gravity - J_s theta_ddot - J_s' theta_dot^2 / 2
+        (the rod and piston on the throw, the throw angle taken as theta; friction,
+        unknown, left out). On the default engine at 1000 rpm this twist is
+        larger than the retained torsion mode's in y3: without it the measured
+        q2 came out at -0.07 times the plant's (tests/test_estimate.py).
+
+        Parameters
+        ----------
+        theta, theta_dot, theta_ddot : ndarray, shape (N,)
+            Crank rotation (rad), rate (rad/s), acceleration (rad/s^2).
+        p_gas : ndarray, shape (N,)
+            Pressure across the piston, Pa.
+        t_load : ndarray, shape (N,)
+            Load torque at the flywheel, N m, positive resisting.
+
+        Returns
+        -------
+        ndarray, shape (N, 3)
+            Offsets of y1, y2, y3 in rad, to subtract from the measurements.
+        """
+        th = np.asarray(theta, dtype=float)
+        thd, thdd = np.asarray(theta_dot, dtype=float), np.asarray(theta_ddot, dtype=float)
+        tab = self.tables_at(th)
+        q_throw = (-np.asarray(p_gas, dtype=float) * self._area * tab["lever"] + tab["gravity"]
+                   - tab["J_s"] * thdd - 0.5 * tab["dJ_s"] * thd * thd)
+        forces = np.column_stack([q_throw, -np.broadcast_to(np.asarray(t_load, float), th.shape)])
+        return forces @ self.residual_flexibility.T
 
     @classmethod
     def _choose_modes(cls, st, limit: float = 1e3, search: int = 6) -> tuple[int, int]:

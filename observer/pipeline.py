@@ -59,7 +59,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from typing import Any
 
@@ -257,23 +257,54 @@ def _sampled_output(ctx: _Context, est, gains, grid, info: dict) -> _MethodOutpu
     if est.name == "smo":
         diag["boundary_layer_outside"] = float(np.mean(r.saturated[k0:]))
     settings = {**gains.design, "max_substep": est.max_substep,
+                "static_correction": "static_correction_rms" in info,
                 "gain_table_intervals": grid.size, "nominal_modes": list(nom.modal.index)}
     settings.pop("method", None)
     return _MethodOutput(r.x[:, 0].copy(), r.x[:, n].copy(), r.acceleration[:, 0].copy(),
                          r.x[:, 1:n].copy(), diag, settings)
 
 
+def _statically_corrected(ctx: _Context, static_correction) -> tuple[_Context, dict]:
+    """The context with y1, y2, y3 less the left-out modes' quasi-static
+    deflection (:meth:`observer.nominal.NominalModel.quasi_static_deflection`,
+    theta and its derivatives from x_m = Cbar^-1 y by finite differences), when
+    ``static_correction`` is True.
+
+    Off by default: it makes the measured modal states the plant's (q2's
+    regression slope 1.09 against -0.07, default engine, 1000 rpm), and with
+    an exact engine description it cuts eps_fe 2.5-5 times on ideal 1 deg
+    rows (0.071 -> 0.019 at 1000 rpm) and 1.5-1.8 times on the realistic
+    bench; but with the paper's 20 %-low nominal it doubles eps_fe (0.10 ->
+    0.21): the uncorrected, wrong modal states happen to take back about a
+    third of the nominal's inertia error in theta_ddot (README, "Which
+    method"). Use it with a calibrated or trusted engine file.
+    """
+    if not isinstance(static_correction, bool):
+        raise ValueError(f"static_correction must be True or False, got {static_correction!r}")
+    if not static_correction:
+        return ctx, {}
+    nom = ctx.nominal
+    y = ctx.y_matrix()
+    th = nom.measured_states(y)[:, 0]
+    thd, thdd = finite_difference_derivatives(ctx.t, th)
+    dy = nom.quasi_static_deflection(th, thd, thdd, ctx.p_gas, ctx.t_load)
+    ys = {name: y[:, k] - dy[:, k] for k, name in enumerate(("y1", "y2", "y3"))}
+    info = {"static_correction_rms": np.sqrt(np.mean(dy**2, axis=0)).tolist()}
+    return replace(ctx, y={**ctx.y, **ys}), info
+
+
 def _method_kalman(ctx: _Context, *, accel_noise: float | None = None,
                    modal_accel_noise: float = KALMAN_MODAL_ACCEL_NOISE, meas_noise="auto",
-                   max_substep: float | None = None) -> _MethodOutput:
+                   max_substep: float | None = None,
+                   static_correction: bool = False) -> _MethodOutput:
     from . import sampled as S
 
+    ctx, info = _statically_corrected(ctx, static_correction)
     nom = ctx.nominal
     grid = S.interval_grid(np.diff(ctx.t))
     x0 = ctx.initial_state(nom.measured_states(ctx.y_matrix()[0]))
     q = _kalman_accel_noise(ctx, accel_noise, modal_accel_noise)
     sig = _meas_noise(meas_noise, nom.n_modes + 1)
-    info: dict[str, Any] = {}
     if sig is None:
         sig = _estimated_noise(ctx, grid, x0, q, max_substep)
         info["meas_noise_estimated"] = sig.tolist()
@@ -285,13 +316,14 @@ def _method_kalman(ctx: _Context, *, accel_noise: float | None = None,
 def _method_smo(ctx: _Context, *, bandwidth="auto", meas_noise="auto",
                 accel_noise: float | None = None,
                 modal_accel_noise: float = KALMAN_MODAL_ACCEL_NOISE,
-                max_substep: float | None = None, **options) -> _MethodOutput:
+                max_substep: float | None = None, static_correction: bool = False,
+                **options) -> _MethodOutput:
     from . import sampled as S
 
+    ctx, info = _statically_corrected(ctx, static_correction)
     nom = ctx.nominal
     grid = S.interval_grid(np.diff(ctx.t))
     x0 = ctx.initial_state(nom.measured_states(ctx.y_matrix()[0]))
-    info: dict[str, Any] = {}
     if isinstance(bandwidth, str):
         if bandwidth != "auto":
             raise ValueError(f"bandwidth must be 'auto' or rad/s (1 or 3 numbers), got "
@@ -601,7 +633,10 @@ def estimate(record, params: EngineParameters, *, method: str = DEFAULT_METHOD,
         warns (:class:`EstimationWarning`) and is flagged in diagnostics.
     **options
         The method's own settings (e.g. ``accel_noise``, ``meas_noise`` for
-        kalman; ``bandwidth``, ``boundary_layer`` for smo).
+        kalman; ``bandwidth``, ``boundary_layer`` for smo; for both,
+        ``static_correction=True`` removes the left-out modes' quasi-static
+        deflection from y before x_m = Cbar^-1 y, for an engine file that is
+        right: see ``_statically_corrected``).
 
     Returns
     -------

@@ -421,7 +421,8 @@ class SampledDataEstimator:
     max_substep : float, optional
         Largest RK4 sub-step of the prediction, s. Default 1 / omega_max of
         the nominal model's fastest mode (omega h <= 1, well inside RK4's
-        stability region; 134 us for the 1.19 kHz mode: one step a sample at
+        stability region; 147 us for the 1.085 kHz mode (134 us for the 1.19 kHz
+        it had before the mass-model fix of issue 12): one step a sample at
         1 deg and 1432 rpm). Finer steps moved eps_fe in the 4th digit
         (kalman, 20 %-low nominal, ideal rows: 0.0786 against 0.0787 with
         25 us steps at 0.95 deg per row, case 2; 0.0479 against 0.0480 at

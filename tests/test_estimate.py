@@ -215,6 +215,46 @@ def test_fmep_per_cycle_and_mean(run2):
     assert res.fmep_mean > 0 and math.isfinite(res.fmep_stderr)
 
 
+def test_static_correction_gives_the_plant_modal_states_and_exact_nominal_accuracy(run2):
+    # issue 12 item 5 follow-up: x_m = Cbar^-1 y assumes only the two
+    # retained modes deflect the shaft; the left-out modes' quasi-static twist
+    # (mostly in y3) made the measured q2 -0.07 times the plant's q2 (its own
+    # modal projection: an independent reference). Removing it
+    # (NominalModel.quasi_static_deflection) must give the plant's q2.
+    rec, truth = run2.record(AcquisitionSettings.ideal(1.0))
+    nom = NominalModel(P0, factor=1.0)
+    t = np.asarray(rec.t)
+    y = np.column_stack([rec.y1, rec.y2, rec.y3])
+    th = nom.measured_states(y)[:, 0]
+    thd, thdd = finite_difference_derivatives(t, th)
+    dy = nom.quasi_static_deflection(th, thd, thdd, np.asarray(rec.p_cyl) - P0.crankcase_pressure,
+                                     np.asarray(rec.t_load))
+    last = t > t[-1] / 2  # past the start-up ringing
+    q2 = np.asarray(truth.q)[last, 1]
+
+    def rel_error(yy):
+        return np.std(nom.measured_states(yy)[last, 2] - q2) / np.std(q2)
+
+    # measured 1.07 without, 0.089 with (what is left: the left-out modes'
+    # dynamic response and the friction torques the correction cannot know);
+    # 0.2 and 0.8: far from both
+    assert rel_error(y) > 0.8
+    assert rel_error(y - dy) < 0.2
+    # with the exact engine description it cuts eps_fe (measured 0.0506 ->
+    # 0.0195): at most half, and at most 0.03
+    plain = compare(estimate(rec, P0, method="kalman", nominal_factor=1.0), truth, P0)["eps_fe"]
+    res = estimate(rec, P0, method="kalman", nominal_factor=1.0, static_correction=True)
+    fixed = compare(res, truth, P0)["eps_fe"]
+    assert fixed <= 0.5 * plain and fixed <= 0.03, (plain, fixed)
+    assert res.settings["method_settings"]["static_correction"] is True
+    # why it is off by default: with the paper's 20 %-low nominal the
+    # uncorrected modal states take back part of the nominal's inertia error,
+    # and the correction makes eps_fe worse (measured 0.096 -> 0.169)
+    assert _eps(rec, truth, static_correction=True)[0] > _eps(rec, truth)[0]
+    with pytest.raises(ValueError, match="static_correction"):
+        estimate(rec, P0, method="kalman", static_correction="yes")
+
+
 # ------------------------------------------------------------ contract
 def test_estimate_reads_only_the_measured_columns(run2, tmp_path):
     # a record loaded from a file that has only the measured columns (no
