@@ -543,6 +543,52 @@ def _band_fit(a_col, k_col, w, band, rows_per_cycle, trim):
     return float(x[0]), se, float(np.sqrt(np.mean(r**2)))
 
 
+def _band_layout(t: np.ndarray, y1: np.ndarray, band_orders) -> tuple[float, float, float, int]:
+    """(lo, hi, rows per cycle, trim rows) of the inertia fit's band-pass, checked
+    against the record (its rows per 720 deg and its length)."""
+    rows_per_cycle = t.size / ((y1[-1] - y1[0]) / (CYCLE_DEG * DEG))
+    try:
+        lo, hi = (float(v) for v in band_orders)
+    except (TypeError, ValueError):
+        raise CalibrationError(f"band_orders must be two numbers (orders per cycle), got "
+                               f"{band_orders!r}") from None
+    top = rows_per_cycle / 4.0
+    if not (math.isfinite(lo) and math.isfinite(hi) and 1.0 <= lo < hi <= top):
+        raise CalibrationError(f"band_orders = ({lo:g}, {hi:g}) must satisfy 1 <= lo < hi <= "
+                               f"{top:.4g} orders per cycle (a quarter of the record's "
+                               f"{rows_per_cycle:.4g} rows per cycle)")
+    trim = int(math.ceil(2.0 * rows_per_cycle / lo))  # two periods of the lowest order
+    if t.size - 2 * trim < rows_per_cycle:
+        raise CalibrationError(
+            f"record: {t.size} rows; the band-pass needs {2 * trim} rows of lead-in and "
+            f"one cycle ({rows_per_cycle:.0f} rows) more: record "
+            f"{(2 * trim + rows_per_cycle) / rows_per_cycle:.1f} cycles or more, or raise the "
+            "band's lower order")
+    return lo, hi, rows_per_cycle, trim
+
+
+def _inertia_regression(t, th, phi, p_gas, t_load, tab, i_start, band, rows_per_cycle, trim):
+    """One band-passed fit of the crank inertia on given angles: (I, stderr,
+    residual RMS, I of the lower half-band, I of the upper half-band)."""
+    from .pipeline import finite_difference_derivatives
+
+    w, a = finite_difference_derivatives(t, th)
+    wp, ap = finite_difference_derivatives(t, phi)
+    if np.any(w <= 0) or np.any(wp <= 0):
+        raise CalibrationError("record: the crank speed is not positive at every row "
+                               "(an engine turning forward is needed)")
+    # the nominal model's first row (eq. 13): I_c theta_dd + J_s(phi) phi_dd
+    # + J_s'(phi) phi_d^2 / 2 = G(phi, p) - T_load + T_f; the tables' J holds
+    # I_c, taken out again at phi_dd
+    k = np.asarray(tab(phi, wp, ap, p_gas, t_load)) - i_start * ap
+    lo, hi = band
+    new, stat, res_rms = _band_fit(a, k, w, (lo, hi), rows_per_cycle, trim)
+    mid = math.sqrt(lo * hi)
+    i_lo = _band_fit(a, k, w, (lo, mid), rows_per_cycle, trim)[0]
+    i_hi = _band_fit(a, k, w, (mid, hi), rows_per_cycle, trim)[0]
+    return new, stat, res_rms, i_lo, i_hi
+
+
 def fit_inertia(record, params: EngineParameters, *, load: float | None = None,
                 angle: Literal["auto", "modal", "y2", "y1"] = "auto",
                 band_orders: tuple[float, float] = DEFAULT_BAND,
@@ -577,7 +623,6 @@ def fit_inertia(record, params: EngineParameters, *, load: float | None = None,
         ``angle``, ``iterations``, ``residual_rms_N_m``, ``rows``.
     """
     from .p_omega import TabulatedPOmega
-    from .pipeline import finite_difference_derivatives
 
     if angle == "auto":
         angle = ("modal" if record.y2 is not None and record.y3 is not None
@@ -593,25 +638,8 @@ def fit_inertia(record, params: EngineParameters, *, load: float | None = None,
         raise CalibrationError(f"max_iterations = {max_iterations!r} must be an integer "
                                "from 1 to 10")
     t = np.asarray(record.t, dtype=float)
-    y1 = np.asarray(record.y1, dtype=float)
-    rows_per_cycle = t.size / ((y1[-1] - y1[0]) / (CYCLE_DEG * DEG))
-    try:
-        lo, hi = (float(v) for v in band_orders)
-    except (TypeError, ValueError):
-        raise CalibrationError(f"band_orders must be two numbers (orders per cycle), got "
-                               f"{band_orders!r}") from None
-    top = rows_per_cycle / 4.0
-    if not (math.isfinite(lo) and math.isfinite(hi) and 1.0 <= lo < hi <= top):
-        raise CalibrationError(f"band_orders = ({lo:g}, {hi:g}) must satisfy 1 <= lo < hi <= "
-                               f"{top:.4g} orders per cycle (a quarter of the record's "
-                               f"{rows_per_cycle:.4g} rows per cycle)")
-    trim = int(math.ceil(2.0 * rows_per_cycle / lo))  # two periods of the lowest order
-    if t.size - 2 * trim < rows_per_cycle:
-        raise CalibrationError(
-            f"record: {t.size} rows; the band-pass needs {2 * trim} rows of lead-in and "
-            f"one cycle ({rows_per_cycle:.0f} rows) more: record "
-            f"{(2 * trim + rows_per_cycle) / rows_per_cycle:.1f} cycles or more, or raise the "
-            "band's lower order")
+    lo, hi, rows_per_cycle, trim = _band_layout(t, np.asarray(record.y1, dtype=float),
+                                                band_orders)
     t_load = _record_load(record, load)
     base = params.replace(friction=FrictionParameters())
     tab = TabulatedPOmega(CrankSlider(base, elastic=False))
@@ -622,19 +650,9 @@ def fit_inertia(record, params: EngineParameters, *, load: float | None = None,
     history = []
     for _ in range(max_iterations):
         th, phi = _angles(record, current, angle)
-        w, a = finite_difference_derivatives(t, th)
-        wp, ap = finite_difference_derivatives(t, phi)
-        if np.any(w <= 0) or np.any(wp <= 0):
-            raise CalibrationError("record: the crank speed is not positive at every row "
-                                   "(an engine turning forward is needed)")
-        # the nominal model's first row (eq. 13): I_c theta_dd + J_s(phi) phi_dd
-        # + J_s'(phi) phi_d^2 / 2 = G(phi, p) - T_load + T_f; the tables' J holds
-        # I_c, taken out again at phi_dd
-        k = np.asarray(tab(phi, wp, ap, p_gas, t_load)) - i_start * ap
-        new, stat, res_rms = _band_fit(a, k, w, (lo, hi), rows_per_cycle, trim)
+        new, stat, res_rms, i_lo, i_hi = _inertia_regression(
+            t, th, phi, p_gas, t_load, tab, i_start, (lo, hi), rows_per_cycle, trim)
         mid = math.sqrt(lo * hi)
-        i_lo = _band_fit(a, k, w, (lo, mid), rows_per_cycle, trim)[0]
-        i_hi = _band_fit(a, k, w, (mid, hi), rows_per_cycle, trim)[0]
         history.append(new)
         change = abs(new - inertia) / inertia
         inertia = new

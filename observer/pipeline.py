@@ -15,6 +15,10 @@ Methods (``METHODS``; each says which channels it needs):
 ``kalman`` (default)
     Continuous-discrete Kalman-type observer with unknown-acceleration
     states (:class:`observer.sampled.KalmanObserver`); needs y1, y2, y3.
+    Before it runs, its nominal model's crank inertia is fitted to the
+    record and the measured states are corrected for the left-out modes'
+    static deflection (``inertia="record"``, the default; ``"file"``: the
+    engine file's inertia as it is). The same for ``smo``.
 ``smo``
     The paper's sliding-mode observer made sample-aware
     (:class:`observer.sampled.SampledSlidingModeObserver`); needs y1, y2, y3.
@@ -100,6 +104,11 @@ def _nominal_cached(params: EngineParameters, factor: float) -> NominalModel:
     return NominalModel(params, factor=factor)
 
 
+@lru_cache(maxsize=8)
+def _nominal_as_given(params: EngineParameters) -> NominalModel:
+    return NominalModel(params, params=params)
+
+
 def _nominal(params: EngineParameters, factor: float) -> NominalModel:
     return _nominal_cached(_without_friction(params), factor)
 
@@ -124,9 +133,12 @@ class _Context:
     params: EngineParameters
     nominal_factor: float
     progress: bool = False
+    nominal_params: EngineParameters | None = None  # set: the nominal as given, unscaled
 
     @property
     def nominal(self) -> NominalModel:
+        if self.nominal_params is not None:
+            return _nominal_as_given(_without_friction(self.nominal_params))
         return _nominal(self.params, self.nominal_factor)
 
     @property
@@ -258,6 +270,8 @@ def _sampled_output(ctx: _Context, est, gains, grid, info: dict) -> _MethodOutpu
         diag["boundary_layer_outside"] = float(np.mean(r.saturated[k0:]))
     settings = {**gains.design, "max_substep": est.max_substep,
                 "static_correction": "static_correction_rms" in info,
+                "inertia": info.get("inertia_source", "file"),
+                "nominal_crankshaft_inertia": nom.params.crankshaft_inertia,
                 "gain_table_intervals": grid.size, "nominal_modes": list(nom.modal.index)}
     settings.pop("method", None)
     return _MethodOutput(r.x[:, 0].copy(), r.x[:, n].copy(), r.acceleration[:, 0].copy(),
@@ -270,14 +284,17 @@ def _statically_corrected(ctx: _Context, static_correction) -> tuple[_Context, d
     theta and its derivatives from x_m = Cbar^-1 y by finite differences), when
     ``static_correction`` is True.
 
-    Off by default: it makes the measured modal states the plant's (q2's
+    On by default together with the crank inertia fitted to the record
+    (:func:`_calibrated`; ``inertia="record"``), off with ``inertia="file"``
+    unless asked for: it makes the measured modal states the plant's (q2's
     regression slope 1.09 against -0.07, default engine, 1000 rpm), and with
     an exact engine description it cuts eps_fe 2.5-5 times on ideal 1 deg
     rows (0.071 -> 0.019 at 1000 rpm) and 1.5-1.8 times on the realistic
-    bench; but with the paper's 20 %-low nominal it doubles eps_fe (0.10 ->
-    0.21): the uncorrected, wrong modal states happen to take back about a
-    third of the nominal's inertia error in theta_ddot (README, "Which
-    method"). Use it with a calibrated or trusted engine file.
+    bench; but with the paper's 20 %-low nominal taken as it is it doubles
+    eps_fe (0.10 -> 0.21): the uncorrected, wrong modal states happen to take
+    back about a third of the nominal's inertia error in theta_ddot (README,
+    "Which method"). With the inertia fitted first, the 20 %-low nominal
+    gives 0.028 there.
     """
     if not isinstance(static_correction, bool):
         raise ValueError(f"static_correction must be True or False, got {static_correction!r}")
@@ -293,13 +310,82 @@ def _statically_corrected(ctx: _Context, static_correction) -> tuple[_Context, d
     return replace(ctx, y={**ctx.y, **ys}), info
 
 
+INERTIA_SOURCES = ("record", "file")
+
+
+def _inertia_from_record(ctx: _Context) -> tuple[float | None, dict]:
+    """The nominal model's crankshaft inertia fitted to the record itself
+    (kg m^2), or None with the reason when the record does not allow it.
+
+    The regression of :func:`observer.calibrate.fit_inertia` (the nominal
+    model's first row, eq. 13, band-passed over cycle orders 6..30 so that the
+    mean friction and its slow change drop out), on the record as it is,
+    fired or not: theta and the throw angle from the nominal's measured
+    states x_m = Cbar^-1 y, the rod, piston, gas and gravity terms from the
+    nominal's own rigid model (its masses, the engine file's geometry), the
+    record's pressure and load. Nothing but the record and the engine file is
+    read. Measured on the default engine, 1000 rpm, 26 N m, two cycles at
+    1 deg (ideal and realistic sensors): 0.2600 kg m^2 against the plant's
+    0.25722 (1.1 % high: the friction's ripple in phase with theta_ddot) from
+    the 20 %-low file's 0.20577, and the same from the exact file.
+    """
+    from .calibrate import CalibrationError, _band_layout, _inertia_regression
+
+    nom = ctx.nominal
+    try:
+        lo, hi, rpc, trim = _band_layout(ctx.t, ctx.y["y1"], DEFAULT_INERTIA_BAND)
+        z = nom.measured_states(ctx.y_matrix())
+        phi = np.asarray(nom.throw_angle(z.T), dtype=float)
+        i0 = nom.params.crankshaft_inertia
+        fit, se, res, i_lo, i_hi = _inertia_regression(
+            ctx.t, z[:, 0].copy(), phi, ctx.p_gas, ctx.t_load, _p_omega(nom.params), i0,
+            (lo, hi), rpc, trim)
+    except CalibrationError as exc:
+        return None, {"inertia_source": "file", "inertia_not_fitted": str(exc)}
+    spread = 0.5 * abs(i_lo - i_hi)
+    return fit, {"inertia_source": "record", "inertia_fitted_kg_m2": fit,
+                 "inertia_file_kg_m2": i0, "inertia_stderr_kg_m2": math.hypot(se, spread)}
+
+
+DEFAULT_INERTIA_BAND = (6.0, 30.0)  # cycle orders (observer.calibrate.DEFAULT_BAND)
+
+
+def _calibrated(ctx: _Context, inertia: str, static_correction) -> tuple[_Context, bool, dict]:
+    """The context whose nominal model carries the record's crank inertia
+    (``inertia="record"``, by the flywheel's thickness as
+    :func:`observer.calibrate.with_crankshaft_inertia` does), and whether the
+    static correction applies (default: when the inertia was fitted)."""
+    if inertia not in INERTIA_SOURCES:
+        raise ValueError(f"inertia must be one of {INERTIA_SOURCES}, got {inertia!r}")
+    if static_correction is not None and not isinstance(static_correction, bool):
+        raise ValueError(f"static_correction must be True, False or None (default: on when "
+                         f"the inertia is fitted to the record), got {static_correction!r}")
+    info: dict = {"inertia_source": "file"}
+    if inertia == "record":
+        fit, info = _inertia_from_record(ctx)
+        if fit is not None:
+            from .calibrate import CalibrationError, with_crankshaft_inertia
+
+            try:
+                p = with_crankshaft_inertia(ctx.nominal.params, fit)
+            except CalibrationError as exc:
+                info = {"inertia_source": "file", "inertia_not_fitted": str(exc)}
+            else:
+                ctx = replace(ctx, nominal_params=p)
+    if static_correction is None:
+        static_correction = info["inertia_source"] == "record"
+    return ctx, static_correction, info
+
+
 def _method_kalman(ctx: _Context, *, accel_noise: float | None = None,
                    modal_accel_noise: float = KALMAN_MODAL_ACCEL_NOISE, meas_noise="auto",
-                   max_substep: float | None = None,
-                   static_correction: bool = False) -> _MethodOutput:
+                   max_substep: float | None = None, inertia: str = "record",
+                   static_correction: bool | None = None) -> _MethodOutput:
     from . import sampled as S
 
+    ctx, static_correction, cal = _calibrated(ctx, inertia, static_correction)
     ctx, info = _statically_corrected(ctx, static_correction)
+    info.update(cal)
     nom = ctx.nominal
     grid = S.interval_grid(np.diff(ctx.t))
     x0 = ctx.initial_state(nom.measured_states(ctx.y_matrix()[0]))
@@ -316,11 +402,13 @@ def _method_kalman(ctx: _Context, *, accel_noise: float | None = None,
 def _method_smo(ctx: _Context, *, bandwidth="auto", meas_noise="auto",
                 accel_noise: float | None = None,
                 modal_accel_noise: float = KALMAN_MODAL_ACCEL_NOISE,
-                max_substep: float | None = None, static_correction: bool = False,
-                **options) -> _MethodOutput:
+                max_substep: float | None = None, inertia: str = "record",
+                static_correction: bool | None = None, **options) -> _MethodOutput:
     from . import sampled as S
 
+    ctx, static_correction, cal = _calibrated(ctx, inertia, static_correction)
     ctx, info = _statically_corrected(ctx, static_correction)
+    info.update(cal)
     nom = ctx.nominal
     grid = S.interval_grid(np.diff(ctx.t))
     x0 = ctx.initial_state(nom.measured_states(ctx.y_matrix()[0]))
@@ -633,10 +721,16 @@ def estimate(record, params: EngineParameters, *, method: str = DEFAULT_METHOD,
         warns (:class:`EstimationWarning`) and is flagged in diagnostics.
     **options
         The method's own settings (e.g. ``accel_noise``, ``meas_noise`` for
-        kalman; ``bandwidth``, ``boundary_layer`` for smo; for both,
-        ``static_correction=True`` removes the left-out modes' quasi-static
-        deflection from y before x_m = Cbar^-1 y, for an engine file that is
-        right: see ``_statically_corrected``).
+        kalman; ``bandwidth``, ``boundary_layer`` for smo). For both:
+        ``inertia`` ("record", default: the nominal model's crank inertia
+        fitted to the record itself, :func:`_inertia_from_record`, falling
+        back to the file's, with the reason in the diagnostics, on a record
+        shorter than 1.7 cycles; "file": the engine file's times
+        ``nominal_factor``, the estimator before issue 12) and
+        ``static_correction`` (None, default: on when the inertia was fitted;
+        True / False: the left-out modes' quasi-static deflection removed
+        from y before x_m = Cbar^-1 y or not, see ``_statically_corrected``).
+        P-omega is not affected: it uses ``params`` as given.
 
     Returns
     -------

@@ -241,18 +241,80 @@ def test_static_correction_gives_the_plant_modal_states_and_exact_nominal_accura
     assert rel_error(y) > 0.8
     assert rel_error(y - dy) < 0.2
     # with the exact engine description it cuts eps_fe (measured 0.0506 ->
-    # 0.0195): at most half, and at most 0.03
-    plain = compare(estimate(rec, P0, method="kalman", nominal_factor=1.0), truth, P0)["eps_fe"]
-    res = estimate(rec, P0, method="kalman", nominal_factor=1.0, static_correction=True)
+    # 0.0195): at most half, and at most 0.03. (inertia="file": the engine
+    # file's crank inertia as it is, the estimator this was measured on;
+    # the default since fits the inertia to the record and then corrects)
+    plain = compare(estimate(rec, P0, method="kalman", nominal_factor=1.0, inertia="file"),
+                    truth, P0)["eps_fe"]
+    res = estimate(rec, P0, method="kalman", nominal_factor=1.0, inertia="file",
+                   static_correction=True)
     fixed = compare(res, truth, P0)["eps_fe"]
     assert fixed <= 0.5 * plain and fixed <= 0.03, (plain, fixed)
     assert res.settings["method_settings"]["static_correction"] is True
-    # why it is off by default: with the paper's 20 %-low nominal the
-    # uncorrected modal states take back part of the nominal's inertia error,
-    # and the correction makes eps_fe worse (measured 0.096 -> 0.169)
-    assert _eps(rec, truth, static_correction=True)[0] > _eps(rec, truth)[0]
+    # why it is not applied to a file taken as it is: with the paper's
+    # 20 %-low nominal the uncorrected modal states take back part of the
+    # nominal's inertia error, and the correction makes eps_fe worse
+    # (measured 0.096 -> 0.169)
+    assert (_eps(rec, truth, inertia="file", static_correction=True)[0]
+            > _eps(rec, truth, inertia="file")[0])
     with pytest.raises(ValueError, match="static_correction"):
         estimate(rec, P0, method="kalman", static_correction="yes")
+
+
+def test_crank_inertia_fitted_to_the_record_and_then_the_static_correction(run2):
+    # issue 12 item 5: the default kalman / smo fit the nominal model's crank
+    # inertia to the record (the band-passed regression of observer.calibrate
+    # on the nominal's first row, fired record as it is), then correct the
+    # measured states statically. The reference is the plant's own crank
+    # inertia, EngineParameters.crankshaft_inertia of the engine simulated
+    # (checked against closed forms of the drawing in tests/test_mass_model.py),
+    # never read by estimate. Measured 0.25933 kg m^2 against 0.25722 (+0.8 %:
+    # the friction's ripple in phase with theta_ddot) from the 20 %-low file
+    # (0.20577) and from the exact one; 2 %: twice that bias
+    rec, truth = run2.record(AcquisitionSettings.ideal(1.0))
+    i_true = P0.crankshaft_inertia
+    e, res_low = _eps(rec, truth)
+    for factor, res in ((0.8, res_low), (1.0, estimate(rec, P0))):
+        ms = res.settings["method_settings"]
+        fit = res.diagnostics["inertia_fitted_kg_m2"]
+        assert abs(fit / i_true - 1.0) <= 0.02, (factor, fit)
+        assert res.diagnostics["inertia_file_kg_m2"] == pytest.approx(factor * i_true, rel=1e-12)
+        # the nominal model the observer ran carries it (the flywheel's
+        # thickness moved: linear in it, so to 1e-9 of it)
+        assert ms["inertia"] == "record" and ms["static_correction"] is True
+        assert ms["nominal_crankshaft_inertia"] == pytest.approx(fit, rel=1e-9)
+    # the 20 %-low nominal's 1-deg ideal eps_fe, measured 0.096 with the
+    # file's inertia as it is (inertia="file", the estimator before) and
+    # 0.036 fitted: at most half of it, and inside issue 10's bound with room
+    e_file = _eps(rec, truth, inertia="file")[0]
+    assert e <= 0.5 * e_file and e <= 0.06, (e, e_file)
+    assert _eps(rec, truth, method="smo")[0] <= 0.06
+    # with inertia="file" nothing is fitted and the static correction stays
+    # off unless asked for (the estimator as it was)
+    res = estimate(rec, P0, nominal_factor=0.8, inertia="file")
+    assert res.settings["method_settings"]["inertia"] == "file"
+    assert res.settings["method_settings"]["static_correction"] is False
+    assert res.settings["method_settings"]["nominal_crankshaft_inertia"] == pytest.approx(
+        0.8 * i_true, rel=1e-12)
+    with pytest.raises(ValueError, match="inertia must be one of"):
+        estimate(rec, P0, inertia="calibrated")
+    with pytest.raises(ValueError, match="static_correction must be True, False or None"):
+        estimate(rec, P0, method="smo", static_correction=1)
+
+
+def test_a_record_too_short_for_the_inertia_fit_keeps_the_file_inertia(run2):
+    # the fit's band-pass needs two periods of its lowest order (6 a cycle)
+    # at each end and a cycle between: 1.67 cycles. 1.5 cycles: the file's
+    # inertia, no static correction, and the reason in the diagnostics
+    rec, _ = run2.record(AcquisitionSettings.ideal(1.0))
+    n = int(0.75 * rec.t.size)
+    short = BenchRecord(t=rec.t[:n], y1=rec.y1[:n], y2=rec.y2[:n], y3=rec.y3[:n],
+                        p_cyl=rec.p_cyl[:n], t_load=rec.t_load[:n], source="short")
+    res = estimate(short, P0, nominal_factor=0.8)
+    ms = res.settings["method_settings"]
+    assert ms["inertia"] == "file" and ms["static_correction"] is False
+    assert "cycles or more" in res.diagnostics["inertia_not_fitted"]
+    assert res.cycles["cycle"].size >= 1
 
 
 # ------------------------------------------------------------ contract
