@@ -195,3 +195,19 @@ def test_end_to_end_elastic_through_the_installed_command(tmp_path):
     assert r.returncode == 0, r.stderr
     cmp_ = tomllib.loads((est / "comparison.toml").read_text())
     assert cmp_["eps_fe"] <= 0.45
+
+
+def test_estimate_inertia_option(rigid_bench, tmp_path):
+    # --inertia file: kalman with the engine file's crank inertia as it is
+    # (the method setting says so); only kalman and smo take it (exit 2,
+    # the option named, nothing written)
+    code, _, err = in_process("estimate", str(rigid_bench / "bench.csv"), "--params", ENGINE,
+                              "--inertia", "file", "--quiet", "--out", str(tmp_path / "f"))
+    assert code == 0, err
+    st = tomllib.loads((tmp_path / "f" / "settings.toml").read_text())
+    ms = st["settings"]["method_settings"]
+    assert ms["inertia"] == "file" and ms["static_correction"] is False
+    code, _, err = in_process("estimate", str(rigid_bench / "bench.csv"), "--params", ENGINE,
+                              "--method", "raw", "--inertia", "file", "--out",
+                              str(tmp_path / "r"))
+    assert code == 2 and "--inertia" in err and not (tmp_path / "r").exists()

@@ -49,6 +49,10 @@ def add_arguments(p) -> None:
     p.add_argument("--nominal-factor", type=float, default=1.0,
                    help="scale of the nominal model's masses, inertias and stiffnesses, "
                         "0.5-1.5 (1.0; the paper's cases use 0.8)")
+    p.add_argument("--inertia", choices=("record", "file"), default=None,
+                   help="kalman and smo: the nominal model's crank inertia fitted to the "
+                        "record (record, their default; then the static correction of the "
+                        "measured states) or the engine file's as it is (file)")
     p.add_argument("--load", type=float, default=None,
                    help="constant load torque in N m when the record has no T_load column")
     p.add_argument("--truth", default=None,
@@ -159,6 +163,12 @@ def run(args) -> int:
         raise CliError(f"record: no such file: {src}")
     if args.truth is not None and not Path(args.truth).is_file():
         raise CliError(f"--truth: no such file: {args.truth}")
+    extra = {}
+    if args.inertia is not None:
+        if args.method not in ("kalman", "smo"):
+            raise CliError(f"--inertia: only for the methods kalman and smo, not "
+                           f"{args.method}")
+        extra["inertia"] = args.inertia
     out = open_output(args)
     with out:
         stage(args, f"reading {src}")
@@ -172,7 +182,8 @@ def run(args) -> int:
                     "builds the engine's models (~10-30 s)")
         try:
             res = estimate(rec, params, method=args.method, nominal_factor=nominal_factor,
-                           load=load, on_divergence="warn" if args.warn_only else "raise")
+                           load=load, on_divergence="warn" if args.warn_only else "raise",
+                           **extra)
         except EstimationError as exc:
             raise RunFailed(str(exc)) from exc
         except ValueError as exc:  # the method and the record do not fit together
