@@ -136,6 +136,12 @@ class NominalModel:
         Default: the lowest pair whose Cbar has a condition number below 1e3.
     n_table : int
         Points of the crank-angle tables over a revolution (2880: 0.125 deg).
+    tables : ndarray, shape (4, n), optional
+        The rigid tables (J_s less the crank inertia, J_s', the gas lever,
+        the gravity torque; :attr:`rigid_tables` of another model) to reuse
+        instead of evaluating them (3-4 s): valid only for the same rod,
+        piston and geometry, e.g. a model that differs by the flywheel alone
+        (the flywheel's inertia is not in J_s and it has no gravity torque).
 
     Attributes
     ----------
@@ -145,6 +151,9 @@ class NominalModel:
         y = Cbar (theta, q1, q2) from the nominal mode shapes at the stations.
     cbar_condition : float
     frequencies_hz : ndarray, shape (2,)
+    rigid_tables : ndarray, shape (4, n_table)
+        J_s - I_crank (kg m^2), J_s' (kg m^2/rad), dx/dphi (m/rad), gravity
+        torque (N m) at n_table angles over a revolution.
     residual_flexibility : ndarray, shape (3, 2)
         rad/(N m): the left-out modes' quasi-static deflection of y1, y2, y3
         per unit torque on the throw and at the flywheel
@@ -154,7 +163,7 @@ class NominalModel:
     def __init__(self, engine: EngineParameters, *, factor: float = 0.8,
                  scale_geometry: bool = False, params: EngineParameters | None = None,
                  modes: tuple[int, int] | None = None, n_table: int = 2880,
-                 spec=None) -> None:
+                 spec=None, tables: np.ndarray | None = None) -> None:
         if params is None:
             params = engine.scaled(factor, geometry=scale_geometry) if factor != 1.0 else engine
         self.params = params
@@ -176,7 +185,14 @@ class NominalModel:
         self.residual_flexibility = self._residual_flexibility(md, idx)
         rigid = CrankSlider(params, elastic=False)
         self.rigid = rigid
-        tab = _rigid_tables(rigid, n_table)
+        if tables is None:
+            tab = _rigid_tables(rigid, n_table)
+        else:
+            tab = np.array(tables, dtype=float, copy=True)
+            if tab.ndim != 2 or tab.shape[0] != 4 or tab.shape[1] < 8:
+                raise ValueError(f"tables must be (4, n) (J_s, J_s', lever, gravity), got shape "
+                                 f"{tab.shape}")
+        self.rigid_tables = tab
         self._js, self._djs, self._lever, self._grav = (PeriodicTable(t) for t in tab)
         self.i_crank = params.crankshaft_inertia
         zeta = params.structural_damping_ratio

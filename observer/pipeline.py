@@ -105,8 +105,13 @@ def _nominal_cached(params: EngineParameters, factor: float) -> NominalModel:
 
 
 @lru_cache(maxsize=8)
-def _nominal_as_given(params: EngineParameters) -> NominalModel:
-    return NominalModel(params, params=params)
+def _nominal_refitted(params: EngineParameters, factor: float,
+                      fitted: EngineParameters) -> NominalModel:
+    """The nominal model of ``fitted``: ``params`` times ``factor`` with
+    another flywheel (the record's crank inertia), the rigid tables reused
+    (the flywheel is not in them)."""
+    base = _nominal(params, factor)
+    return NominalModel(fitted, params=fitted, tables=base.rigid_tables)
 
 
 def _nominal(params: EngineParameters, factor: float) -> NominalModel:
@@ -133,12 +138,15 @@ class _Context:
     params: EngineParameters
     nominal_factor: float
     progress: bool = False
-    nominal_params: EngineParameters | None = None  # set: the nominal as given, unscaled
+    # set: the nominal model's parameters (params times nominal_factor, the
+    # flywheel refitted to the record's crank inertia)
+    nominal_params: EngineParameters | None = None
 
     @property
     def nominal(self) -> NominalModel:
         if self.nominal_params is not None:
-            return _nominal_as_given(_without_friction(self.nominal_params))
+            return _nominal_refitted(self.params, self.nominal_factor,
+                                     _without_friction(self.nominal_params))
         return _nominal(self.params, self.nominal_factor)
 
     @property

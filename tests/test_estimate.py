@@ -302,6 +302,26 @@ def test_crank_inertia_fitted_to_the_record_and_then_the_static_correction(run2)
         estimate(rec, P0, method="smo", static_correction=1)
 
 
+def test_rigid_tables_reused_across_the_flywheel():
+    # the refitted nominal reuses the file's rigid tables (J_s - I_crank,
+    # J_s', lever, gravity): valid because the flywheel sits on the axis, so
+    # its inertia is taken out of J_s and it has no gravity torque. Against
+    # a fresh evaluation with a 26 % thicker-inertia flywheel: 1e-10 of each
+    # table's largest value (measured 2e-13, round-off of the assembly)
+    from observer.calibrate import with_crankshaft_inertia
+
+    a = NominalModel(P0, factor=0.8)
+    p = with_crankshaft_inertia(P0.scaled(0.8), 0.26)
+    b = NominalModel(p, params=p)
+    scale = np.max(np.abs(b.rigid_tables), axis=1, keepdims=True)
+    assert np.all(np.abs(a.rigid_tables - b.rigid_tables) <= 1e-10 * scale)
+    c = NominalModel(p, params=p, tables=a.rigid_tables)
+    x = np.array([0.3, 1e-4, -2e-5, 150.0, 0.1, -0.2])
+    assert np.allclose(c.rhs(x, 2e6, 30.0), b.rhs(x, 2e6, 30.0), rtol=1e-9, atol=1e-9)
+    with pytest.raises(ValueError, match="tables must be"):
+        NominalModel(p, params=p, tables=np.zeros((3, 10)))
+
+
 def test_a_record_too_short_for_the_inertia_fit_keeps_the_file_inertia(run2):
     # the fit's band-pass needs two periods of its lowest order (6 a cycle)
     # at each end and a cycle between: 1.67 cycles. 1.5 cycles: the file's
