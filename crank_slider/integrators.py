@@ -277,13 +277,21 @@ def _event_hit(ev, g_old: float, g_new: float, dense, t_lo: float, t_hi: float, 
 #: step end (a sample's signals computed apart cost about one right-hand side and a fifth)
 ALIGN_RHS_PER_SAMPLE = 1.2
 
+#: how much longer than the given step an aligned chunk's step may be: 5 %, so omega * step
+#: stays within 2.1 of RK4's 2.83 stability limit at the reduced plant's default margin of
+#: 2.0. Without it a top mode a few per cent above the one that makes the step half a
+#: degree at 1432 rpm (5.54 kHz with the corrected crank against 5.2 kHz) needs three steps
+#: a degree to align, beyond the cost bound, and every sample's signals are computed apart
+ALIGN_MAX_STRETCH = 1.05
+
 
 def _rk4_step_count(step: float, t_a: float, t_b: float, times=None) -> int:
     """Steps of a fixed-step RK4 chunk (t_a, t_b): ``ceil((t_b - t_a) / step)``, or, given
-    the run's output times, the smallest larger count whose step ends fall on every
-    output time in (t_a, t_b] (to 1e-9 of a step), if it costs at most
-    :data:`ALIGN_RHS_PER_SAMPLE` right-hand sides per such sample more (4 a step): then
-    the loop's own step-end evaluations give the samples' signals."""
+    the run's output times, the smallest count whose step ends fall on every output time
+    in (t_a, t_b] (to 1e-9 of a step), its step at most :data:`ALIGN_MAX_STRETCH` times
+    `step` and its cost at most :data:`ALIGN_RHS_PER_SAMPLE` right-hand sides per such
+    sample above the unaligned count's (4 a step): then the loop's own step-end
+    evaluations give the samples' signals."""
     span = t_b - t_a
     n0 = max(1, int(np.ceil(span / step - 1e-9)))
     if times is None:
@@ -293,8 +301,9 @@ def _rk4_step_count(step: float, t_a: float, t_b: float, times=None) -> int:
     if inside.size == 0:
         return n0
     n_max = n0 + int(ALIGN_RHS_PER_SAMPLE * inside.size / 4.0)
+    n_min = max(1, int(np.ceil(span / (step * ALIGN_MAX_STRETCH) - 1e-9)))
     frac = inside / span
-    for n in range(n0, n_max + 1):
+    for n in range(n_min, n_max + 1):
         x = frac * n
         if np.all(np.abs(x - np.rint(x)) <= 1e-9):
             return n
@@ -334,8 +343,10 @@ class FixedStepRK4:
         omega * step = 2.83; :attr:`CrankSlider.default_integrator` picks it
         from the reduced plant's highest coupled mode.
     align_outputs : bool
-        Shorten the step of a chunk (by at most :data:`ALIGN_RHS_PER_SAMPLE`
-        right-hand sides per sample) so that its step ends fall on the run's
+        Adjust the step of a chunk (longer by at most
+        :data:`ALIGN_MAX_STRETCH`, or shorter at a cost of at most
+        :data:`ALIGN_RHS_PER_SAMPLE` right-hand sides per sample) so that its
+        step ends fall on the run's
         output times (``ode.output_times``, which ``simulate`` sets), as
         :class:`CompiledRK4` does by default; default False (the same steps
         with any output grid).

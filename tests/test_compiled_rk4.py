@@ -181,6 +181,20 @@ def test_aligned_steps_end_on_the_samples_at_bounded_cost():
     times2 = np.arange(0.0, 0.01, 1.43 * step)
     assert _rk4_step_count(step, times2[3], times2[10], times2) \
         == math.ceil(7 * 1.43 - 1e-9)
+    # a step 1.2 % short of half a sample (the corrected crank's top mode at
+    # 1432 rpm: 2.025 steps a degree): 183 steps unaligned, three a sample to
+    # align would cost 87 more steps, beyond the bound; the step may instead be
+    # up to ALIGN_MAX_STRETCH longer: 180 steps, 1.2 % longer, aligned
+    from crank_slider.integrators import ALIGN_MAX_STRETCH
+
+    step3 = d / 2.025
+    assert _rk4_step_count(step3, t_a, t_b) == 183
+    n3 = _rk4_step_count(step3, t_a, t_b, times)
+    assert n3 == 180 and (t_b - t_a) / n3 <= ALIGN_MAX_STRETCH * step3
+    # 6 % short: neither a stretch within 5 % nor the cost bound reaches 180
+    # or 270 steps, so the unaligned count stays
+    step4 = d / 2.12
+    assert _rk4_step_count(step4, t_a, t_b, times) == _rk4_step_count(step4, t_a, t_b) == 191
 
 
 def test_signals_from_the_step_ends_equal_the_signals_at_those_states(reduced):
