@@ -15,7 +15,8 @@ numba's choice of cache directory (in-tree ``__pycache__``, user-wide, ...)
 but stamps the entry with the hash of every ``.py`` file of the package and
 of the packages it depends on (:func:`register_package`; this package
 registers itself). Any edit there invalidates every entry of the
-package (one recompilation, ~30 s, after an edit; none otherwise).
+package (one recompilation of every kernel after an edit: minutes of CPU for
+the full plant's, see README Speed; none otherwise).
 """
 
 from __future__ import annotations

@@ -287,11 +287,11 @@ ALIGN_MAX_STRETCH = 1.05
 
 def _rk4_step_count(step: float, t_a: float, t_b: float, times=None) -> int:
     """Steps of a fixed-step RK4 chunk (t_a, t_b): ``ceil((t_b - t_a) / step)``, or, given
-    the run's output times, the smallest count whose step ends fall on every output time
-    in (t_a, t_b] (to 1e-9 of a step), its step at most :data:`ALIGN_MAX_STRETCH` times
-    `step` and its cost at most :data:`ALIGN_RHS_PER_SAMPLE` right-hand sides per such
-    sample above the unaligned count's (4 a step): then the loop's own step-end
-    evaluations give the samples' signals."""
+    the run's output times, a count whose step ends fall on every output time in
+    (t_a, t_b] (to 1e-9 of a step): the smallest from that one up, at a cost of at most
+    :data:`ALIGN_RHS_PER_SAMPLE` right-hand sides per such sample (4 a step), else the
+    largest below it whose step is at most :data:`ALIGN_MAX_STRETCH` times `step`. The
+    loop's own step-end evaluations then give the samples' signals."""
     span = t_b - t_a
     n0 = max(1, int(np.ceil(span / step - 1e-9)))
     if times is None:
@@ -303,7 +303,9 @@ def _rk4_step_count(step: float, t_a: float, t_b: float, times=None) -> int:
     n_max = n0 + int(ALIGN_RHS_PER_SAMPLE * inside.size / 4.0)
     n_min = max(1, int(np.ceil(span / (step * ALIGN_MAX_STRETCH) - 1e-9)))
     frac = inside / span
-    for n in range(n_min, n_max + 1):
+    # the given step or shorter first; a longer one only when none of those aligns
+    # (then the least stretch)
+    for n in (*range(n0, n_max + 1), *range(n0 - 1, n_min - 1, -1)):
         x = frac * n
         if np.all(np.abs(x - np.rint(x)) <= 1e-9):
             return n
@@ -490,7 +492,8 @@ class CompiledRK4(_CompiledKernelCache):
     Brent's method on the dense output, as in :class:`FixedStepRK4`.
 
     Output signals: with ``align_outputs`` (the default) each chunk's step
-    is shortened where that puts its step ends on the run's output times
+    is shortened (or, when no shorter one does, lengthened by at most
+    :data:`ALIGN_MAX_STRETCH`) where that puts its step ends on the run's output times
     (``ode.output_times``, set by ``simulate``; see :class:`FixedStepRK4`),
     and the loop writes those samples' signals from the right-hand side it
     evaluates at each step end anyway (``ode.output_signals``);
@@ -500,7 +503,9 @@ class CompiledRK4(_CompiledKernelCache):
     Parameters
     ----------
     step : float
-        Step in s, in (0, 0.01): the longest step.
+        Step in s, in (0, 0.01): the longest step, but for an aligned chunk's
+        stretch of at most :data:`ALIGN_MAX_STRETCH` (5 %: keep omega * step
+        at least 5 % inside RK4's 2.83 when choosing it).
     align_outputs : bool
         Put the step ends on the output times where it pays (default True).
     """

@@ -337,11 +337,11 @@ def _inertia_from_record(ctx: _Context) -> tuple[float | None, dict]:
     0.25722 (1.1 % high: the friction's ripple in phase with theta_ddot) from
     the 20 %-low file's 0.20577, and the same from the exact file.
     """
-    from .calibrate import CalibrationError, _band_layout, _inertia_regression
+    from .calibrate import DEFAULT_BAND, CalibrationError, _band_layout, _inertia_regression
 
     nom = ctx.nominal
     try:
-        lo, hi, rpc, trim = _band_layout(ctx.t, ctx.y["y1"], DEFAULT_INERTIA_BAND)
+        lo, hi, rpc, trim = _band_layout(ctx.t, ctx.y["y1"], DEFAULT_BAND)
         z = nom.measured_states(ctx.y_matrix())
         phi = np.asarray(nom.throw_angle(z.T), dtype=float)
         i0 = nom.params.crankshaft_inertia
@@ -353,9 +353,6 @@ def _inertia_from_record(ctx: _Context) -> tuple[float | None, dict]:
     spread = 0.5 * abs(i_lo - i_hi)
     return fit, {"inertia_source": "record", "inertia_fitted_kg_m2": fit,
                  "inertia_file_kg_m2": i0, "inertia_stderr_kg_m2": math.hypot(se, spread)}
-
-
-DEFAULT_INERTIA_BAND = (6.0, 30.0)  # cycle orders (observer.calibrate.DEFAULT_BAND)
 
 
 def _calibrated(ctx: _Context, inertia: str, static_correction) -> tuple[_Context, bool, dict]:
@@ -380,6 +377,12 @@ def _calibrated(ctx: _Context, inertia: str, static_correction) -> tuple[_Contex
                 info = {"inertia_source": "file", "inertia_not_fitted": str(exc)}
             else:
                 ctx = replace(ctx, nominal_params=p)
+    if inertia == "record" and info["inertia_source"] != "record":
+        # said, not only recorded: the run is then the file-inertia estimator
+        warnings.warn(f"estimate: crank inertia not fitted to the record "
+                      f"({info['inertia_not_fitted']}); the engine file's inertia is used"
+                      + ("" if static_correction else " and the static correction is off")
+                      + " (inertia='file' says so explicitly)", EstimationWarning, stacklevel=4)
     if static_correction is None:
         static_correction = info["inertia_source"] == "record"
     return ctx, static_correction, info

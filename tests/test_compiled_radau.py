@@ -105,7 +105,8 @@ def test_lu_and_reduced_newton_solves_against_numpy(plant):
     assert np.max(np.abs(xr + 1j * xi - ref)) <= 1e-9 * np.max(np.abs(ref))
 
 
-def test_compiled_loop_follows_scipys_radau(plant):
+@pytest.mark.parametrize("first_step", [None, 1e-3])
+def test_compiled_loop_follows_scipys_radau(plant, first_step):
     # scipy's Radau (solve_ivp, dense output, the same modal Jacobian, its own
     # LU of the 113 x 113 Newton matrices) on the same compiled right-hand side,
     # 30 crank degrees with forces off (smooth: no friction sign changes), from
@@ -117,7 +118,10 @@ def test_compiled_loop_follows_scipys_radau(plant):
     # step by a quarter of that, summed over the steps: bound 1e-7 of the span on
     # the step ends (as the DOP853 test; seen 7.5e-9). States and dense output
     # within 1e-8 of each group's scale (a step taken differently, what the test
-    # would catch, moves them by the local error, ~rtol 1e-4)
+    # would catch, moves them by the local error, ~rtol 1e-4). A first step of
+    # 1e-3 s (a third of the span, ~100 times the one chosen) is rejected: the
+    # rejection, the error re-estimate after it and the Newton failure paths
+    # are followed too (review: the smooth run alone took none of them)
     forcing = Forcing(None, 0.0, 0.0, False)
     r0 = simulate(plant, (0.0, 1e-6), theta_dot0=W, gas=None, friction=False)
     y0 = np.concatenate([r0.q[0], r0.v[0], np.zeros(9)])
@@ -127,10 +131,12 @@ def test_compiled_loop_follows_scipys_radau(plant):
     rtol = 1e-4
     atol = _atol(plant, rtol, W)
     ref = solve_ivp(ode, (0.0, t_b), y0, method="Radau", jac=ode.jac, rtol=rtol, atol=atol,
-                    dense_output=True)
-    status, ts, yold, qd, y_end, counts = rk.run(0.0, t_b, y0, rtol, atol, None,
+                    dense_output=True, first_step=first_step)
+    status, ts, yold, qd, y_end, counts = rk.run(0.0, t_b, y0, rtol, atol, first_step,
                                                  max_steps=13)  # several calls resumed
     assert status == rkm.STATUS_FINISHED and ref.status == 0
+    if first_step is not None:
+        assert counts["rejected"] >= 1
     assert ts.size == ref.t.size > 20
     assert counts["nfev"] == ref.nfev and counts["njev"] == ref.njev
     assert counts["nlu"] == ref.nlu

@@ -195,6 +195,14 @@ def test_aligned_steps_end_on_the_samples_at_bounded_cost():
     # or 270 steps, so the unaligned count stays
     step4 = d / 2.12
     assert _rk4_step_count(step4, t_a, t_b, times) == _rk4_step_count(step4, t_a, t_b) == 191
+    # a step whose own count already aligns is kept, not stretched (review: the
+    # search had started at the stretched end, 176 steps where 184 align)
+    step5 = 1.0 / 184
+    assert _rk4_step_count(step5, 0.0, 1.0, np.array([0.0, 0.5, 1.0])) == 184
+    # 185 steps do not align and the cost bound allows no more (1.2 * 2 / 4 = 0
+    # extra steps); of the stretched counts that align (176..184, even) the
+    # least stretch, 184
+    assert _rk4_step_count(1.0 / 185, 0.0, 1.0, np.array([0.0, 0.5, 1.0])) == 184
 
 
 def test_signals_from_the_step_ends_equal_the_signals_at_those_states(reduced):

@@ -28,6 +28,7 @@ from observer.nominal import NominalModel
 from observer.pipeline import (
     METHODS,
     EstimationError,
+    EstimationWarning,
     cycle_table,
     estimate,
     finite_difference_derivatives,
@@ -325,12 +326,14 @@ def test_rigid_tables_reused_across_the_flywheel():
 def test_a_record_too_short_for_the_inertia_fit_keeps_the_file_inertia(run2):
     # the fit's band-pass needs two periods of its lowest order (6 a cycle)
     # at each end and a cycle between: 1.67 cycles. 1.5 cycles: the file's
-    # inertia, no static correction, and the reason in the diagnostics
+    # inertia, no static correction, the reason in the diagnostics and a
+    # warning (the run is then the file-inertia estimator: said, not only recorded)
     rec, _ = run2.record(AcquisitionSettings.ideal(1.0))
     n = int(0.75 * rec.t.size)
     short = BenchRecord(t=rec.t[:n], y1=rec.y1[:n], y2=rec.y2[:n], y3=rec.y3[:n],
                         p_cyl=rec.p_cyl[:n], t_load=rec.t_load[:n], source="short")
-    res = estimate(short, P0, nominal_factor=0.8)
+    with pytest.warns(EstimationWarning, match="crank inertia not fitted to the record"):
+        res = estimate(short, P0, nominal_factor=0.8)
     ms = res.settings["method_settings"]
     assert ms["inertia"] == "file" and ms["static_correction"] is False
     assert "cycles or more" in res.diagnostics["inertia_not_fitted"]
