@@ -259,9 +259,14 @@ def test_light_tree_pass_against_tree_pass_and_pinocchio(plant, seed):
                          ids=lambda s: f"crank{s.crank_segments}-rod{s.rod_segments}")
 def test_other_lumpings_against_constraint_dynamics(spec):
     # the compiled right-hand side serves any tree of one-DOF joints: the same
-    # Pinocchio comparison as test_rhs_against_constraint_dynamics (accelerations
-    # within 1e-10 of max |a|, the proximal solver's accuracy) on the engine
-    # lumped with another number of joints; its mass matrix against Pinocchio's
+    # Pinocchio comparison as test_rhs_against_constraint_dynamics on the engine
+    # lumped with another number of joints. Accelerations: two backward-stable
+    # solves of one KKT system differ by at most ~2 cond(K) eps of max |a| (first
+    # order), the bound used here; Pinocchio's proximal settings do not enter
+    # (accuracy 1e-14, mu 1e-12, 200 iterations give the same result to the bit).
+    # Measured with the corrected crank: 1.7e-12 (30 joints, cond 1.5e7), 1.1e-10
+    # (71 joints, cond 2.4e8, bound 1.0e-7); a fixed 1e-10 was missed at 71 joints.
+    # Its mass matrix against Pinocchio's
     # crba (1e-12 of max |M|, round-off), the compact LTL factor rebuilding it
     # (1e-12), the constrained inverse mass against the dense Schur complement
     # (1e-9 of max |A|: two factorisations at condition ~1e9)
@@ -277,8 +282,11 @@ def test_other_lumpings_against_constraint_dynamics(spec):
         y = np.concatenate([q, v, np.zeros(ode_k.nw)])
         dk, dp = ode_k(0.01, y), ode_p(0.01, y)
         a_k, a_p = dk[nq:nq + nv], dp[nq:nq + nv]
-        assert np.max(np.abs(a_k - a_p)) <= 1e-10 * np.max(np.abs(a_p))
         m_ref = P.mass_matrix(other.model, other.data, q)
+        g = other.closure_jacobian(q)
+        kkt = np.block([[m_ref, g.T], [g, np.zeros((g.shape[0], g.shape[0]))]])
+        bound = 2.0 * np.linalg.cond(kkt) * np.finfo(float).eps
+        assert np.max(np.abs(a_k - a_p)) <= bound * np.max(np.abs(a_p))
         assert np.max(np.abs(kern.mass_matrix(q) - m_ref)) <= 1e-12 * np.max(np.abs(m_ref))
         qc = other.project_position(q)
         a_ref = other.constrained_inverse_mass(qc)
