@@ -351,8 +351,29 @@ def _inertia_from_record(ctx: _Context) -> tuple[float | None, dict]:
     except CalibrationError as exc:
         return None, {"inertia_source": "file", "inertia_not_fitted": str(exc)}
     spread = 0.5 * abs(i_lo - i_hi)
+    stderr = math.hypot(se, spread)
+    lo_f, hi_f = INERTIA_FIT_RANGE
+    reason = None
+    if not (math.isfinite(fit) and lo_f * i0 <= fit <= hi_f * i0):
+        reason = (f"the fitted crank inertia {fit:.4g} kg m^2 is outside the plausible "
+                  f"{lo_f:g} .. {hi_f:g} times the file's {i0:.4g} kg m^2")
+    elif not stderr <= INERTIA_FIT_MAX_REL_STDERR * fit:
+        reason = (f"the fitted crank inertia {fit:.4g} kg m^2 is uncertain by {stderr:.2g} "
+                  f"(standard error and half-band spread), more than "
+                  f"{100 * INERTIA_FIT_MAX_REL_STDERR:g} %")
+    if reason is not None:
+        return None, {"inertia_source": "file", "inertia_not_fitted": reason,
+                      "inertia_rejected_kg_m2": fit, "inertia_stderr_kg_m2": stderr}
     return fit, {"inertia_source": "record", "inertia_fitted_kg_m2": fit,
-                 "inertia_file_kg_m2": i0, "inertia_stderr_kg_m2": math.hypot(se, spread)}
+                 "inertia_file_kg_m2": i0, "inertia_stderr_kg_m2": stderr}
+
+
+#: a fitted crank inertia is used only inside these multiples of the engine file's (a file
+#: off by more than a factor of two is not "roughly known") ...
+INERTIA_FIT_RANGE = (0.5, 2.0)
+#: ... and with its standard error and half-band spread at most this fraction of it (the
+#: fits on this project's records: 0.8-1.0 %)
+INERTIA_FIT_MAX_REL_STDERR = 0.05
 
 
 def _calibrated(ctx: _Context, inertia: str, static_correction) -> tuple[_Context, bool, dict]:
