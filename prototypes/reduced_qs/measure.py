@@ -74,7 +74,9 @@ for st in STEPS:
     r = simulate(red, (0, T), theta_dot0=W, method=m, max_nfev=None, max_wall_time=None)
     wall = time.perf_counter() - t0
     print(r.success, r.message, r.stats["nfev"], f"{wall:.2f}s")
-    out[st] = report(f"QS {QS} kin {m.kinematics} it {m.iterations} proj {m.project} {m.scheme} reeval {m.reevaluate} {st} deg", sig(r))
+    label = (f"QS {QS} kin {m.kinematics} it {m.iterations} proj {m.project} {m.scheme} "
+             f"reeval {m.reevaluate} {st} deg")
+    out[st] = report(label, sig(r))
 if len(STEPS) > 1:
     tight = out[min(STEPS)]
     for st in STEPS:

@@ -14,6 +14,7 @@ W = 150.0
 red = CrankSlider(EngineParameters(), elastic=True, reduction="modal")
 r = simulate(red, (0, 0.5 * math.pi / W), theta_dot0=W)
 from crank_slider.dynamics import PlantODE  # noqa: E402,F401
+
 m = CompiledRK4(red.reduced_step)
 ode_holder = {}
 orig = CompiledRK4._make_kernel
