@@ -36,7 +36,7 @@ _fks = fk.kernels()
 applied = _fks["applied_scalars"]
 powers = _fks["force_powers"]
 gauss = tk._gauss_solve
-_OPTS = dict(fastmath=tk._FASTMATH, error_model="numpy")
+_OPTS = dict(fastmath=tk._FASTMATH, error_model="numpy", cache=True)
 _PIN = 4
 
 
@@ -117,7 +117,7 @@ def qs_rhs(tr, w, hj, consts, gas, fo, d, s, zs, z, zd, q, v, tau, A, t, y, dy):
 
 @numba.njit(**_OPTS)
 def qs_steps(tr, w, hj, consts, gas, fo, d, s, zs, z, zd, q, v, tau, A, ta, tb_, cc, fsal,
-             t_a, t_b, n, Y, K, yt, fnew, pinfo, Zs, do_proj, stats):
+             t_a, t_b, n, Y, K, yt, fnew, pinfo, Zs, do_proj, stats, depk, zlag, KK):
     """n steps of the tableau (ta (st, st), tb_ (st,), cc (st,)); step ends projected.
     Y (n + 1, ny) states (Y[0] given), zs the algebraic coordinates (solved at the
     start). Returns 0, or -2 for a singular system, -3 for a failed projection."""
@@ -152,6 +152,8 @@ def qs_steps(tr, w, hj, consts, gas, fo, d, s, zs, z, zd, q, v, tau, A, ta, tb_,
                 acc += tb_[l] * K[l, j]
             yn[j] = y[j] + h * acc
         tn = t_b if k == n - 1 else t_a + (k + 1) * h
+        for kk in range(s.size):
+            zlag[kk] = zs[kk]
         if qs_rhs(tr, w, hj, consts, gas, fo, d, s, zs, z, zd, q, v, tau, A, tn, yn,
                   fnew) != 0:
             return -2
@@ -173,7 +175,34 @@ def qs_steps(tr, w, hj, consts, gas, fo, d, s, zs, z, zd, q, v, tau, A, ta, tb_,
             v[i] = b
         for kk in range(s.size):
             Zs[k + 1, kk] = zs[kk]
-        if not do_proj:
+        if do_proj == 0:
+            for j in range(ny):
+                K[0, j] = fnew[j]
+            continue
+        if do_proj == 2:
+            # one Newton step from the step-end evaluation's own pass (its closure
+            # residual and Jacobian at the lagged z_s, moved linearly to the new z_s),
+            # then the dependent velocities, with that Jacobian: no extra tree pass
+            nc3 = 3 * tr.ints[2]
+            for a in range(nc3):
+                r = w.res[a]
+                for kk in range(s.size):
+                    r += w.G[a, s[kk]] * (zs[kk] - zlag[kk])
+                for b in range(nc3):
+                    KK[a, b] = w.G[a, tr.dep[b]]
+                KK[a, nc3] = r
+            if gauss(KK, nc3) != 0:
+                return -3
+            dq0 = KK[:, nc3].copy()
+            for a in range(nc3):
+                for b in range(nc3):
+                    KK[a, b] = w.G[a, tr.dep[b]]
+                KK[a, nc3] = w.Gv[a]
+            if gauss(KK, nc3) != 0:
+                return -3
+            for b in range(nc3):
+                yn[depk[b]] -= dq0[b]
+                yn[nd + depk[b]] -= KK[b, nc3]
             for j in range(ny):
                 K[0, j] = fnew[j]
             continue
@@ -231,7 +260,10 @@ def main():
                 zd=np.zeros(nr), q=np.zeros(nj), v=np.zeros(nj), tau=np.zeros(nr),
                 A=np.zeros((nr + nc3, nr + nc3 + 1)))
 
-    do_proj = not (len(sys.argv) > 4 and sys.argv[4] == "noproj")
+    mode = sys.argv[4] if len(sys.argv) > 4 else "proj"
+    do_proj = {"noproj": 0, "proj": 1, "cheap": 2}[mode]
+    depk = np.array([int(np.flatnonzero(d == c)[0]) for c in tr.dep], dtype=np.int64)
+    KK = np.zeros((nc3, nc3 + 1))
     stats = np.zeros(1)
 
     def run_qs():
@@ -245,7 +277,8 @@ def main():
                       arrs["A"], np.ascontiguousarray(ta, dtype=float),
                       np.ascontiguousarray(tb_, dtype=float),
                       np.ascontiguousarray(cc, dtype=float), fsal, 0.0, T, n, Y, K,
-                      np.zeros(ny), np.zeros(ny), np.zeros(2), Zs, do_proj, stats)
+                      np.zeros(ny), np.zeros(ny), np.zeros(2), Zs, do_proj, stats,
+                      depk, np.zeros(ns), KK)
         return st, Y, Zs
 
     n_rk4 = int(round(720 * 2.0))  # today's default: 2 steps a degree (aligned) at 1432 rpm
@@ -254,7 +287,7 @@ def main():
     print(f"compile + first run {time.perf_counter() - t0:.1f} s, status {st}", flush=True)
     best_qs, best_rk = math.inf, math.inf
     cpu_qs, cpu_rk = math.inf, math.inf
-    for _ in range(5):
+    for _ in range(int(__import__("os").environ.get("REPEATS", "5"))):
         c, t0 = time.process_time(), time.perf_counter()
         st, Y, Zs = run_qs()
         best_qs = min(best_qs, time.perf_counter() - t0)
@@ -279,6 +312,13 @@ def main():
     zz[:, s] = Zs[::every]
     print(f"  projection: {do_proj}, Newton steps {stats[0]:.0f} in {n} projections")
     qj = zz @ tr.T.T
+    res = np.zeros(qj.shape[0])
+    for i in range(qj.shape[0]):
+        tk.tree_pass(tr, np.ascontiguousarray(qj[i]), np.zeros(nj), w)
+        res[i] = float(np.max(np.abs(w.res)))
+    print(f"  closure residual at the 1-degree step ends: {res.max():.2e} m (the start, "
+          f"simulate's dynamic start with the QS z_s, not projected: {res[0]:.2e} m; "
+          f"after it: {res[1:].max():.2e} m)")
     qm = qj @ tr.pm_q.T
     f, rt = refs["full"], refs["red_tight"]
     m = min(len(f["t"]), qm.shape[0])
