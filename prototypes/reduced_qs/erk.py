@@ -37,7 +37,30 @@ BU6 = (np.array([[0, 0, 0, 0, 0, 0, 0],
                  [9 / 44, -9 / 11, 63 / 44, 18 / 11, 0, -16 / 11, 0]]),
        np.array([11 / 120, 0, 27 / 40, 27 / 40, -4 / 15, -4 / 15, 11 / 120]),
        np.array([0, 1 / 3, 2 / 3, 1 / 3, 1 / 2, 1 / 2, 1]))
-SCHEMES = {"RK4": (RK4, 4), "DP5": (DP5, 6), "BU6": (BU6, 7)}
+
+
+def _from_2n(a2, b2):
+    """Butcher tableau of a Williamson 2N-storage scheme (dw = A_i dw + h f; y += B_i dw)."""
+    s = len(a2)
+    a = np.zeros((s, s))
+    y = np.zeros(s)
+    dw = np.zeros(s)
+    for i in range(s):
+        a[i] = y
+        e = np.zeros(s)
+        e[i] = 1.0
+        dw = a2[i] * dw + e
+        y = y + b2[i] * dw
+    return a, y, a.sum(axis=1)
+
+
+# Berland, Bogey & Bailly (2006) RK46-NL: 6 stages, order 4, low dissipation and
+# dispersion, imaginary-axis stability to ~3.85 (checked: order conditions to 4 hold)
+RK46 = _from_2n([0.0, -0.737101392796, -1.634740794341, -0.744739003780, -1.469897351522,
+                 -2.813971388035],
+                [0.032918605146, 0.823256998200, 0.381530948900, 0.200092213184,
+                 1.718581042715, 0.27])
+SCHEMES = {"RK4": (RK4, 4), "DP5": (DP5, 6), "BU6": (BU6, 7), "RK46": (RK46, 6)}
 
 
 def imag_limit(tab):

@@ -228,7 +228,7 @@ def main():
     W = float(sys.argv[1]) if len(sys.argv) > 1 else 150.0
     deg = float(sys.argv[2]) if len(sys.argv) > 2 else 1.0
     scheme = sys.argv[3] if len(sys.argv) > 3 else "DP5"
-    qs_names = ("static_pin_1", "crank_mode_5")
+    qs_names = tuple(__import__("os").environ.get("QS", "static_pin_1,crank_mode_5").split(","))
     T = 4 * math.pi / W
     red = CrankSlider(EngineParameters(), elastic=True, reduction="modal")
     # today's default once (kernels loaded, the kernel object kept for the A/B)
@@ -293,7 +293,7 @@ def main():
         best_qs = min(best_qs, time.perf_counter() - t0)
         cpu_qs = min(cpu_qs, time.process_time() - c)
         c, t0 = time.process_time(), time.perf_counter()
-        rk.steps(0.0, T, n_rk4 if W > 100 else int(round(720 * 4.15)), yz0)
+        rk.steps(0.0, T, n_rk4 if W > 100 else int(round(720 * 4.0)), yz0)
         best_rk = min(best_rk, time.perf_counter() - t0)
         cpu_rk = min(cpu_rk, time.process_time() - c)
     per_stage = (erk.SCHEMES[scheme][1])
