@@ -205,6 +205,9 @@ class QSRK4:
         m.hist = []
         for _ in range(3):
             f = m.rhs(t_a, yd)
+        if self.project:  # the start onto the closures at its QS z_s too
+            yd = self._project(m, ode.plant, yd)
+            f = m.rhs(t_a, yd)
         m.commit(t_a)
         ts = [t_a]
         ys = [m.to_full_state(yd)]
