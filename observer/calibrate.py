@@ -59,8 +59,12 @@ no load unless a ``T_load`` column says otherwise):
    start); else the flywheel-end encoder y2 (the flywheel carries most of
    the crank's inertia), else y1 (the gear end twists against the flywheel:
    several % off). Derivatives by three-point finite differences
-   (:func:`observer.pipeline.finite_difference_derivatives`); the band-pass
-   removes their timer noise.
+   (:func:`observer.pipeline.finite_difference_derivatives`; their rounding
+   is 1e-8 of theta_dd's RMS even at 0.1 deg per row: 5e-6 against 426
+   rad/s^2 at 700 rpm); the band-pass removes their timer noise. The
+   band-pass runs in second-order sections: its (b, a) polynomials are
+   unstable in double precision from about 0.2 deg per row on
+   (:func:`_band_pass`).
 
 Uncertainties (one standard deviation): for the pressure fit, the
 least-squares covariance s^2 (J^T J)^-1 with s^2 the residual variance,
@@ -513,17 +517,40 @@ def _angles(record, params: EngineParameters, source: str) -> tuple[np.ndarray, 
     return th, th
 
 
+def _band_pass(band, rows_per_cycle: float) -> np.ndarray:
+    """The fit's zero-phase band-pass: a 4th-order Butterworth over ``band``
+    (orders per cycle) as second-order sections, shape (4, 6).
+
+    Second-order sections, not the transfer-function polynomials (b, a):
+    the band's edges sit at 6 / 3600 of the Nyquist frequency at 0.1 deg per
+    row, and there the 9 coefficients of ``a`` cannot hold the poles (all
+    within 0.3 % of z = 1) in double precision: rounding alone moves the
+    largest pole modulus to 1.011 (1.015 for the lower half-band), the filter
+    is unstable and its output grows to 1e82 over two cycles. The fit then
+    gave -0.10 kg m^2 on the default engine at 700 rpm, and any 1e-16 change
+    of the record a different number (-4.6 .. 5.5 in 60 one-ulp perturbations;
+    one, 0.279 +- 0.010, passed the plausibility gate). Already at 0.2 deg
+    the half-band fits were off. In sections every pole is a root of its own
+    quadratic: the same fit gives 0.26070 at 0.1 deg and 0.26086 at 1 deg
+    (the plant's 0.25722; sos and (b, a) agree to 1e-8 at 1 deg per row).
+    """
+    from scipy.signal import butter
+
+    nyq = rows_per_cycle / 2.0
+    lo, hi = band
+    return butter(4, [lo / nyq, hi / nyq], btype="band", output="sos")
+
+
 def _band_fit(a_col, k_col, w, band, rows_per_cycle, trim):
-    """-I theta_dd + c1 (w - wm) + c2 (w - wm)^2 = K, band-passed; returns (I, stderr)."""
-    from scipy.signal import butter, filtfilt
+    """-I theta_dd + c1 (w - wm) + c2 (w - wm)^2 = K, band-passed (:func:`_band_pass`);
+    returns (I, stderr, residual RMS), kg m^2, kg m^2, N m."""
+    from scipy.signal import sosfiltfilt
 
     wm = float(np.mean(w))
     cols = np.column_stack([-a_col, w - wm, (w - wm) ** 2])
-    nyq = rows_per_cycle / 2.0
-    lo, hi = band
-    b, a = butter(4, [lo / nyq, hi / nyq], btype="band")
-    af = filtfilt(b, a, cols, axis=0)
-    kf = filtfilt(b, a, k_col)
+    sos = _band_pass(band, rows_per_cycle)
+    af = sosfiltfilt(sos, cols, axis=0)
+    kf = sosfiltfilt(sos, k_col)
     sl = slice(trim, k_col.size - trim)
     af, kf = af[sl], kf[sl]
     scale = np.sqrt(np.mean(af**2, axis=0))

@@ -335,7 +335,11 @@ def _inertia_from_record(ctx: _Context) -> tuple[float | None, dict]:
     read. Measured on the default engine, 1000 rpm, 26 N m, two cycles at
     1 deg (ideal and realistic sensors): 0.2600 kg m^2 against the plant's
     0.25722 (1.1 % high: the friction's ripple in phase with theta_ddot) from
-    the 20 %-low file's 0.20577, and the same from the exact file.
+    the 20 %-low file's 0.20577, and the same from the exact file. Any row
+    spacing of a bench (0.1-1 deg): at 700 rpm, 22 N m, ideal, 0.26086 /
+    0.26074 / 0.26071 / 0.26070 at 1 / 0.5 / 0.2 / 0.1 deg per row (the
+    band-pass in second-order sections, :func:`observer.calibrate._band_pass`;
+    before, its unstable (b, a) form gave -0.10 at 0.1 deg).
     """
     from .calibrate import DEFAULT_BAND, CalibrationError, _band_layout, _inertia_regression
 
