@@ -153,15 +153,26 @@ def test_calibrated_file_round_trip(tmp_path):
 
 
 # ------------------------------------------------------------------ rigid plant
+def _rundown_settings(row_deg):
+    return AcquisitionSettings(rows="edges", row_deg=row_deg, clock_hz=None,
+                               pressure_phase_deg=PHASE, pressure_offset_bar=OFFSET)
+
+
 @pytest.fixture(scope="module")
-def rigid_rundown():
+def rigid_rundown_run():
     """Run-down of the rigid plant, unfired, 1432 rpm, 3 cycles, noise-free edges with
-    the 0.5 deg / 0.2 bar pressure error applied."""
-    s = AcquisitionSettings(rows="edges", row_deg=1.0, clock_hz=None,
-                            pressure_phase_deg=PHASE, pressure_offset_bar=OFFSET)
-    bench, truth, _ = simulate_bench(PARAMS, rpm=1432, load=0.0, cycles=3, settings=s,
-                                     gas="motored", plant=CrankSlider(PARAMS, elastic=False))
-    return bench, truth
+    the 0.5 deg / 0.2 bar pressure error applied: (bench at 1 deg, truth, the
+    simulation, the plant)."""
+    plant = CrankSlider(PARAMS, elastic=False)
+    bench, truth, sim = simulate_bench(PARAMS, rpm=1432, load=0.0, cycles=3,
+                                       settings=_rundown_settings(1.0), gas="motored",
+                                       plant=plant)
+    return bench, truth, sim, plant
+
+
+@pytest.fixture(scope="module")
+def rigid_rundown(rigid_rundown_run):
+    return rigid_rundown_run[:2]
 
 
 def test_rigid_rundown_recovers_inertia_from_both_starts(rigid_rundown):
@@ -182,6 +193,65 @@ def test_rigid_rundown_recovers_inertia_from_both_starts(rigid_rundown):
                                                          rel=1e-6)
     applied = cals[0.8].apply(_starts()[0.8])
     assert applied.crankshaft_inertia == pytest.approx(cals[0.8].crankshaft_inertia, rel=1e-9)
+
+
+def test_band_pass_is_the_same_filter_at_any_row_spacing():
+    # the inertia fit's zero-phase band-pass (orders 6..30 a cycle and its two
+    # half-bands) against the closed form of the analog 4th-order Butterworth
+    # band-pass it is the bilinear transform of: one pass has |H|^2 =
+    # 1 / (1 + ((W^2 - W0^2) / (W B))^8), W = tan(pi order / rows per cycle)
+    # (prewarped), W0^2 = W_lo W_hi, B = W_hi - W_lo; forward and backward,
+    # the amplitude gain is |H|^2. On sines of orders 3..60 at 1, 0.1 and 0.05
+    # deg per row, in the middle of 8 cycles (the ends carry the start-up
+    # transient; the gain is the least-squares amplitude of a sine and cosine
+    # there): 1e-6 absolute, the transient's remainder and round-off
+    # (measured 3e-9). The transfer-function form (b, a) that this replaced
+    # is unstable from 0.2 deg per row on (its rounded polynomial's largest
+    # pole modulus 1.011 at 0.1 deg): NaN or 1e80 here.
+    from scipy.signal import sosfiltfilt
+
+    from observer.calibrate import _band_pass
+
+    for rows in (720, 7200, 14400):
+        n = 8 * rows
+        x = np.arange(n)
+        mid = slice(3 * rows, 5 * rows)
+        for lo, hi in ((6.0, 30.0), (6.0, math.sqrt(180.0)), (math.sqrt(180.0), 30.0)):
+            sos = _band_pass((lo, hi), rows)
+            poles = np.concatenate([np.roots(sec[3:]) for sec in sos])
+            assert np.all(np.abs(poles) < 1.0), (rows, lo, hi)
+            w_lo, w_hi = (math.tan(math.pi * f / rows) for f in (lo, hi))
+            for order in (3.0, 6.0, 9.0, 13.4, 20.0, 30.0, 60.0):
+                w = math.tan(math.pi * order / rows)
+                h2 = 1.0 / (1.0 + ((w * w - w_lo * w_hi) / (w * (w_hi - w_lo))) ** 8)
+                arg = 2 * np.pi * order * x / rows
+                out = sosfiltfilt(sos, np.sin(arg))[mid]
+                basis = np.column_stack([np.sin(arg[mid]), np.cos(arg[mid])])
+                gain = float(np.hypot(*np.linalg.lstsq(basis, out, rcond=None)[0]))
+                assert abs(gain - h2) <= 1e-6, (rows, lo, hi, order, gain, h2)
+
+
+def test_rigid_rundown_at_tenth_degree_rows(rigid_rundown_run):
+    # the same run-down recorded at 0.1 deg per row (7200 rows a cycle, what
+    # indicating systems give at the fine end; the band-pass in (b, a) form
+    # gave a wrong inertia there): the 1-deg test's targets (1 %, 0.05 deg,
+    # 0.02 bar), and the inertia within 0.6 % of the 1-deg fit: the 1-deg
+    # rows' three-point theta_dd is low by k^2 / 12 of a sine of k rad a row,
+    # 0.11 % at the band's centre order 13.4 and 0.57 % at its top, 30
+    # (the 0.1-deg rows 1 % of that); measured 0.06 % apart
+    bench1, _, sim, plant = rigid_rundown_run
+    bench, _ = acquire(sim, _rundown_settings(0.1), gas="motored", load=0.0, cycles=3,
+                       plant=plant)
+    assert bench.t.size > 7 * bench1.t.size  # the fine rows are what is tested
+    start = _starts()[0.8]
+    cal = calibrate(bench, start, angle="y1")
+    assert cal.crankshaft_inertia == pytest.approx(I_TRUE, rel=0.01)
+    assert abs(cal.phase_deg - PHASE) < 0.05
+    assert abs(cal.offset_bar - OFFSET) < 0.02
+    # the stated uncertainty covers the error (3 sigma, as at 1 deg)
+    assert abs(cal.crankshaft_inertia - I_TRUE) < 3 * cal.crankshaft_inertia_stderr
+    cal1 = calibrate(bench1, start, angle="y1")
+    assert cal.crankshaft_inertia == pytest.approx(cal1.crankshaft_inertia, rel=0.006)
 
 
 def test_rigid_driven_motored_record():

@@ -15,6 +15,7 @@ the start-up ringing of the stiff modes).
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -303,6 +304,54 @@ def test_crank_inertia_fitted_to_the_record_and_then_the_static_correction(run2)
         estimate(rec, P0, method="smo", static_correction=1)
 
 
+def test_crank_inertia_fit_at_tenth_degree_rows_and_deterministic(run2):
+    # bench files come at 0.1-1 deg per row. At 0.1 deg (7200 rows a cycle)
+    # the fit's band-pass in (b, a) form was unstable (observer.calibrate.
+    # _band_pass) and the fit gave -0.10 kg m^2 at 700 rpm, caught by the
+    # plausibility gate, or for a one-ulp change of the record any other
+    # number, some of them passed. Case 2 at 0.1 deg, the 20 %-low file:
+    rec1, _ = run2.record(AcquisitionSettings.ideal(1.0))
+    rec, truth = run2.record(AcquisitionSettings.ideal(0.1))
+    assert rec.t.size > 9 * rec1.t.size  # the fine rows are what is tested
+    i_true = P0.crankshaft_inertia
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", EstimationWarning)  # fitted, not the fallback
+        fit = estimate(rec, P0, nominal_factor=0.8).diagnostics["inertia_fitted_kg_m2"]
+        fit1 = estimate(rec1, P0, nominal_factor=0.8).diagnostics["inertia_fitted_kg_m2"]
+    # the plant's inertia (never read by estimate): 2 %, twice the fit's
+    # known bias (+0.8-1.4 %, the friction ripple in phase with theta_ddot);
+    # measured +1.06 %
+    assert abs(fit / i_true - 1.0) <= 0.02, fit
+    # the 1-deg fit of the same run: 0.6 %, the 1-deg rows' three-point
+    # theta_ddot error at the band's top order (k^2 / 12 of a sine of k = 2 pi
+    # 30 / 720 rad a row: 0.57 %; 0.11 % at its centre); measured 0.056 %
+    assert fit == pytest.approx(fit1, rel=0.006), (fit, fit1)
+    # deterministic: the same record fitted again in this process after
+    # other estimates (another method, the file's inertia, other rows: the
+    # cached nominal models are shared) gives the same inertia and the same
+    # T_fe to the bit
+    first = estimate(rec, P0, nominal_factor=0.8)
+    estimate(rec1, P0, method="smo", nominal_factor=0.8)
+    estimate(rec, P0, method="smo", nominal_factor=1.0, inertia="file")
+    again = estimate(rec, P0, nominal_factor=0.8)
+    assert again.diagnostics["inertia_fitted_kg_m2"] == first.diagnostics[
+        "inertia_fitted_kg_m2"] == fit
+    assert np.array_equal(again.T_fe, first.T_fe)
+    # and well-conditioned: y1, y2, y3 changed by up to 2 ulp (seeded) move
+    # the fit by at most 1e-7 of it. A 1e-14 rad change of theta is 4e-14 /
+    # h^2 = 3e-4 rad/s^2 in theta_ddot at h = 11.6 us, 3e-7 of its ~1e3
+    # before the band-pass averages it; measured 5e-10 (the (b, a) filter:
+    # -0.10 -> -1.71 for a 1e-15 relative change at 700 rpm)
+    rng = np.random.default_rng(3)
+    ulp = np.finfo(float).eps
+    ys = {k: getattr(rec, k) * (1.0 + ulp * rng.integers(-2, 3, rec.t.size))
+          for k in ("y1", "y2", "y3")}
+    nudged = BenchRecord(t=rec.t, p_cyl=rec.p_cyl, t_load=rec.t_load, source="nudged", **ys)
+    assert any(not np.array_equal(ys[k], getattr(rec, k)) for k in ys)
+    fit_n = estimate(nudged, P0, nominal_factor=0.8).diagnostics["inertia_fitted_kg_m2"]
+    assert abs(fit_n / fit - 1.0) <= 1e-7, (fit_n, fit)
+
+
 def test_rigid_tables_reused_across_the_flywheel():
     # the refitted nominal reuses the file's rigid tables (J_s - I_crank,
     # J_s', lever, gravity): valid because the flywheel sits on the axis, so
@@ -400,7 +449,13 @@ def test_ideal_case1_and_fine_rows():
     r1 = _Run(73.3 / RPM, 22.0)
     for rd, bound in ((1.0, 0.10), (0.1, 0.04)):
         rec, truth = r1.record(AcquisitionSettings.ideal(rd))
-        assert _eps(rec, truth)[0] <= bound, rd
+        e, res = _eps(rec, truth)
+        assert e <= bound, rd
+        # at both spacings the crank inertia is fitted to the record (at 0.1
+        # deg it was not, before the fit's band-pass went to second-order
+        # sections), within 2 % of the plant's (its bias +0.8-1.4 %)
+        assert res.diagnostics["inertia_source"] == "record", res.diagnostics
+        assert abs(res.diagnostics["inertia_fitted_kg_m2"] / P0.crankshaft_inertia - 1) <= 0.02
     for rd in (1.0, 0.5):
         rec, truth = r1.record(AcquisitionSettings.realistic(rd, seed=5))
         assert _eps(rec, truth)[0] <= 0.30, rd
