@@ -241,7 +241,7 @@ def test_rigid_rundown_at_tenth_degree_rows(rigid_rundown_run):
     # (the 0.1-deg rows 1 % of that); measured 0.06 % apart
     bench1, _, sim, plant = rigid_rundown_run
     bench, _ = acquire(sim, _rundown_settings(0.1), gas="motored", load=0.0, cycles=3,
-                       plant=plant)
+                       plant=plant, with_truth=False)
     assert bench.t.size > 7 * bench1.t.size  # the fine rows are what is tested
     start = _starts()[0.8]
     cal = calibrate(bench, start, angle="y1")

@@ -311,7 +311,8 @@ def test_crank_inertia_fit_at_tenth_degree_rows_and_deterministic(run2):
     # plausibility gate, or for a one-ulp change of the record any other
     # number, some of them passed. Case 2 at 0.1 deg, the 20 %-low file:
     rec1, _ = run2.record(AcquisitionSettings.ideal(1.0))
-    rec, truth = run2.record(AcquisitionSettings.ideal(0.1))
+    rec, _ = acquire(run2.sim, AcquisitionSettings.ideal(0.1), gas="default", load=run2.load,
+                     cycles=run2.cycles, plant=run2.plant, with_truth=False)
     assert rec.t.size > 9 * rec1.t.size  # the fine rows are what is tested
     i_true = P0.crankshaft_inertia
     with warnings.catch_warnings():
