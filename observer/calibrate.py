@@ -524,7 +524,8 @@ def _band_pass(band, rows_per_cycle: float) -> np.ndarray:
     Second-order sections, not the transfer-function polynomials (b, a):
     the band's edges sit at 6 / 3600 of the Nyquist frequency at 0.1 deg per
     row, and there the 9 coefficients of ``a`` cannot hold the poles (all
-    within 0.3 % of z = 1) in double precision: rounding alone moves the
+    within 2.5 % of z = 1, the slowest 0.0014 inside the unit circle) in
+    double precision: rounding alone moves the
     largest pole modulus to 1.011 (1.015 for the lower half-band), the filter
     is unstable and its output grows to 1e82 over two cycles. The fit then
     gave -0.10 kg m^2 on the default engine at 700 rpm, and any 1e-16 change
