@@ -70,8 +70,11 @@ def method_table(*, params: EngineParameters | None = None, points=PAPER_POINTS,
     T_fa) / RMS(T_fa), last complete cycle), ``eps_fc`` (the same for the
     ``raw`` method on that record: P-omega on y1), ``fmep`` and
     ``fmep_T_fa`` (bar, mean over the complete cycles), ``us_per_row``
-    (the estimate's wall time), ``diverged``. ``on_row(dict)`` is called as
-    each row is ready (for progress output).
+    (the estimate's wall time), ``diverged``, and the crank inertia the
+    estimate used (:func:`_inertia_columns`: ``inertia_source`` "record" or
+    "file", ``inertia_kg_m2``, ``inertia_not_fitted`` the reason when a fit
+    to the record was tried and refused). ``on_row(dict)`` is called as each
+    row is ready (for progress output).
     """
     import pandas as pd
 
@@ -110,7 +113,8 @@ def method_table(*, params: EngineParameters | None = None, points=PAPER_POINTS,
                     results[m] = {"eps_fe": c["eps_fe"], "fmep": res.fmep_mean,
                                   "fmep_T_fa": float(np.mean(c["fmep_T_fa"])),
                                   "us_per_row": 1e6 * wall / len(rec),
-                                  "diverged": res.diagnostics["diverged"]}
+                                  "diverged": res.diagnostics["diverged"],
+                                  **_inertia_columns(res)}
                     if m == "raw":
                         eps_fc = c["eps_fe"]
                 for m in methods:
@@ -127,9 +131,28 @@ def method_table(*, params: EngineParameters | None = None, points=PAPER_POINTS,
     return pd.DataFrame(rows)
 
 
+def _inertia_columns(res) -> dict:
+    """Which crank inertia an estimate used: fitted to the record
+    (``inertia_source = "record"``) or the engine file's, its value in kg m^2
+    (None for the methods that do not report it), and why a fit that was
+    tried was refused (``inertia_not_fitted``, "" otherwise)."""
+    d, st = res.diagnostics, res.settings.get("method_settings", {})
+    return {"inertia_source": d.get("inertia_source", "file"),
+            "inertia_kg_m2": st.get("nominal_crankshaft_inertia"),
+            "inertia_not_fitted": str(d.get("inertia_not_fitted", ""))}
+
+
+#: mark in :func:`table_markdown` of an estimate whose fit of the crank inertia to the
+#: record was refused (the engine file's inertia was used instead)
+FILE_INERTIA_MARK = " (file I)"
+
+
 def table_markdown(df) -> str:
     """The table as Markdown: per point and condition, eps_fe of each method
-    (columns) at each row spacing (rows), eps_fc of the raw encoder beside."""
+    (columns) at each row spacing (rows), eps_fc of the raw encoder beside.
+    A cell marked :data:`FILE_INERTIA_MARK` is an estimate whose crank-inertia
+    fit to the record was refused (``inertia_not_fitted``), so it ran on the
+    engine file's inertia."""
     out = []
     methods = [m for m in METHODS if m in set(df["method"])]
     for (pt, cond), g in df.groupby(["point", "condition"], sort=False):
@@ -143,6 +166,9 @@ def table_markdown(df) -> str:
                 v = r["eps_fe"].iloc[0] if len(r) and "eps_fe" in r and not np.isnan(
                     r["eps_fe"].iloc[0]) else float("nan")
                 flag = " (div.)" if len(r) and bool(r.get("diverged", [False]).iloc[0]) else ""
+                if len(r) and "inertia_not_fitted" in r and isinstance(
+                        r["inertia_not_fitted"].iloc[0], str) and r["inertia_not_fitted"].iloc[0]:
+                    flag += FILE_INERTIA_MARK
                 cells.append("failed" if math.isnan(v) else f"{v:.3f}{flag}")
             fc = h["eps_fc"].iloc[0]
             out.append(f"| {rd:g} | " + " | ".join(cells) + f" | {fc:.3f} |")

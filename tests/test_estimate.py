@@ -388,6 +388,23 @@ def test_a_record_too_short_for_the_inertia_fit_keeps_the_file_inertia(run2):
     assert ms["inertia"] == "file" and ms["static_correction"] is False
     assert "cycles or more" in res.diagnostics["inertia_not_fitted"]
     assert res.cycles["cycle"].size >= 1
+    # the method table carries which inertia each estimate used and marks the refused fits
+    import pandas as pd
+
+    from observer.studies import FILE_INERTIA_MARK, _inertia_columns, table_markdown
+
+    cols = _inertia_columns(res)
+    assert cols["inertia_source"] == "file" and "cycles or more" in cols["inertia_not_fitted"]
+    # the nominal's own (20 %-low) inertia, the value the estimate ran on: to round-off
+    assert cols["inertia_kg_m2"] == pytest.approx(P0.scaled(0.8).crankshaft_inertia, rel=1e-12)
+    base = {"point": "p", "condition": "ideal", "method": "kalman", "eps_fc": 1.0,
+            "diverged": False}
+    df = pd.DataFrame([{**base, "row_deg": 0.5, "eps_fe": 0.25, **cols},
+                       {**base, "row_deg": 1.0, "eps_fe": 0.125, "inertia_source": "record",
+                        "inertia_kg_m2": 0.26, "inertia_not_fitted": ""}])
+    lines = table_markdown(df).splitlines()
+    assert f"| 0.5 | 0.250{FILE_INERTIA_MARK} | 1.000 |" in lines
+    assert "| 1 | 0.125 | 1.000 |" in lines
 
 
 # ------------------------------------------------------------ contract
