@@ -36,10 +36,21 @@ keeps the previous kernel (the benchmark's baseline, tested as full_rhs is).
 
 The modal Jacobian of :meth:`PlantODE.jac` (da/dq = -A K, da/dv = -A C, A =
 M^-1 - M^-1 G^T (G M^-1 G^T)^-1 G M^-1 the constrained inverse mass) comes
-from the same factorisation (:func:`full_jac`), and the output signals of
-``simulate`` from :func:`crank_slider.reduced_kernel.signals_at` compiled with
-this module's :func:`full_accelerations` in place of the reduced KKT solve
-(the identity basis: the same signal code for both plants).
+from the same factorisation (:func:`full_jac`, in this module's own loops: no
+BLAS or LAPACK call, so no BLAS thread, inside the Radau loop). The output
+signals of ``simulate`` come from :func:`full_signals`: per sample the
+right-hand side's own passes (:func:`tree_pass_full`, ``plant_forces``,
+``nle_joint``, :func:`full_accelerations_compact`) and the reduced plant's
+one-row signal algebra (:func:`crank_slider.reduced_kernel.signal_row`, its
+station accelerations from the stations' rows jz: :func:`_station_acc_jz`), for
+all samples in one call. The previous path
+(:func:`crank_slider.reduced_kernel.signals_at` compiled with the dense
+:func:`full_accelerations` in place of the reduced KKT solve, 79 us a sample)
+stays as ``FullKernel.signals(..., dense=True)``, the benchmark's baseline.
+:func:`full_project` moves a state onto the closures (the Newton and
+velocity steps of ``CrankSlider.project_position`` / ``project_velocity``,
+compiled: :func:`crank_slider.tree_kernel.project_state`), the step projection
+of :class:`~crank_slider.integrators.CompiledRadau`.
 
 Calls from Python are cheap: numba unboxes each array argument (about 0.5 us
 each; the 60 arrays of ``TreeArrays`` + ``TreeWork`` cost ~29 us a call), so
@@ -60,6 +71,7 @@ import numpy as np
 
 from . import force_kernels as fk
 from .force_kernels import plant_forces  # replaced by the compiled one in kernels()
+from .reduced_kernel import signal_row  # replaced by its jz copy in kernels()
 from .tree_kernel import (
     TreeArrays,
     TreeWork,
@@ -67,6 +79,7 @@ from .tree_kernel import (
     export_tree,
     new_work,
     nle_joint,
+    project_state,
     tree_pass,
 )
 
@@ -77,7 +90,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["FullKernel", "full_kernel", "kernels", "crba", "ltl", "full_accelerations",
            "full_rhs", "full_jac", "FullKernelUnavailable", "crba_compact", "ltl_compact",
            "full_accelerations_compact", "tree_pass_full", "full_rhs_dense",
-           "ancestor_lists"]
+           "ancestor_lists", "full_signals", "full_project"]
 
 N_WORKS = 9  # len(dynamics.WORK_NAMES)
 
@@ -635,6 +648,75 @@ def _kkt_identity(tr, w, tau_z, zdd, lam):
     return full_accelerations(tr, w, runs, nruns, tau_z, zdd, lam)
 
 
+def _station_acc_jz(tr, w, zdd, out):
+    """Stands for ``station_accelerations`` in the compact signals' copy of
+    ``signal_row``: the stations' angular accelerations about K (rad/s^2, out (5,))
+    for joint accelerations zdd (nj,), bias plus jz zdd (:func:`tree_pass_full`
+    leaves the stations' rows in ``w.jz``, no per-body Jacobians)."""
+    f_st = tr.ints[5]
+    nj = tr.ints[0]
+    for k in range(5):
+        j = tr.fr_joint[f_st + k]
+        s = w.A[j, 5]
+        for c in range(nj):
+            s += w.jz[k, c] * zdd[c]
+        out[k] = s
+    return out
+
+
+def full_signals(fb, ib, hdr, consts, gas_tab, ts, Q, V, out):
+    """The signals of ``reduced_kernel.SIGNAL_NAMES`` at joint states (Q[i], V[i]) (rad,
+    m; rad/s, m/s; Q, V (m, nj)) and times ts[i] (s, (m,)) into out[i] (m, len(SIGNAL_NAMES)),
+    on the right-hand side's own path: per sample :func:`tree_pass_full`,
+    ``plant_forces``, ``nle_joint`` and :func:`full_accelerations_compact` (the
+    accelerations :func:`full_rhs` gives at that state), then ``signal_row`` (the
+    one-row signal algebra both plants share). Returns 0, or the first sample with a
+    singular mass, Schur or dependent block + 1."""
+    tr, w = _trees_light(fb, ib, hdr)
+    (k_idx, kv, c_mat, c_idx, c_w, fo, tau, acc, lam, _, _, anc, depth, usup, ld, lc, yb,
+     sm, cm, ch, ci) = _extras(fb, ib, hdr)
+    nc3 = 3 * tr.ints[2]
+    sacc = np.zeros(5)
+    s_dep = np.zeros(nc3)
+    sys = np.zeros((nc3, nc3 + 1))
+    s_st = np.zeros(5)
+    pw = np.zeros(N_WORKS)
+    for n in range(ts.size):
+        q = Q[n]
+        v = V[n]
+        tree_pass_full(tr, q, v, w, anc, depth)
+        plant_forces(consts, gas_tab, ts[n], q, v, w.jz, w.ang, c_idx, c_w, k_idx, kv, c_mat,
+                     tr.ints[4], fo, tau, pw)
+        nle_joint(tr, w, w.h)
+        if full_accelerations_compact(tr, w, anc, depth, usup, ld, lc, yb, sm, cm, ch, ci,
+                                      tau, acc, lam) != 0:
+            return n + 1
+        if signal_row(tr, w, fo, acc, q, v, sacc, sys, s_dep, s_st, out[n]) != 0:
+            return n + 1
+    return 0
+
+
+def full_project(fb, ib, hdr, q, v, tol, max_iter, info):
+    """(q, v) (nj,) moved onto the closures in place:
+    :func:`~crank_slider.tree_kernel.project_state` on the full trees (the identity
+    basis: Newton steps on the dependent joints to ``tol`` (m) in at most
+    ``max_iter``, then the dependent velocities with G v = 0), as
+    ``CrankSlider.project_position`` and ``project_velocity``. info (2,): Newton steps
+    and the residual (m) before the velocity step. Returns 0, or 1 for a singular
+    dependent block."""
+    tr, w = _trees(fb, ib, hdr)
+    return project_state(tr, w, q, v, tol, max_iter, info)
+
+
+def closure_at(fb, ib, hdr, q):
+    """The light tree pass at joint positions q (nj,) and zero rates: the closure residual
+    (m) in ``w.res`` (and ``w.q`` = q)."""
+    tr, w = _trees_light(fb, ib, hdr)
+    (_, _, _, _, _, _, _, _, _, _, vz, anc, depth, _, _, _, _, _, _, _,
+     _) = _extras(fb, ib, hdr)
+    tree_pass_full(tr, q, vz, w, anc, depth)
+
+
 def _no_mass(tr, w):
     """Stands for ``mass_reduced`` in the signals' compiled copy: full_accelerations
     builds M itself."""
@@ -694,10 +776,11 @@ def full_rhs_dense(fb, ib, hdr, consts, gas_tab, t, y, dy):
 
 def _constrained_inverse(fb, ib, hdr, q):
     """A = M^-1 - M^-1 G^T (G M^-1 G^T)^-1 G M^-1 (nj, nj) at joint positions q (zero
-    velocity) into the ``a_inv`` buffer (1/(kg m^2), 1/kg): M^-1 = L^-1 L^-T from the
-    compact LTL factor (also left dense in ``w.Mz``, zero off the tree sparsity), the
-    rest dense through LAPACK / BLAS (numba's np.linalg and @). Returns 0 or the
-    singular pivot."""
+    velocity) into the ``a_inv`` buffer (1/(kg m^2), 1/kg): M^-1 = L^-1 L^-T column by
+    column from the compact LTL factor (also left dense in ``w.Mz``, zero off the tree
+    sparsity), the 3 nc x 3 nc Schur matrix by Cholesky; plain loops, no BLAS or
+    LAPACK call (numba's np.linalg and @ go through OpenBLAS, whose threads ran
+    beside the Radau loop). Returns 0 or the singular pivot."""
     tr, w = _trees_light(fb, ib, hdr)
     (_, _, _, _, _, _, _, _, _, A, vz, anc, depth, _, ld, lc, _, _, cm, ch,
      ci) = _extras(fb, ib, hdr)
@@ -715,13 +798,72 @@ def _constrained_inverse(fb, ib, hdr, q):
         L[i, i] = ld[i]
         for m in range(depth[i]):
             L[i, anc[i, m]] = lc[i, m]
-    linv = np.linalg.inv(L)
-    minv = linv @ linv.T
-    g = np.ascontiguousarray(w.G[:nc3, :nj])
-    wg = g @ minv           # (G M^-1), nc3 x nj
-    sm = wg @ g.T           # G M^-1 G^T
-    x = np.linalg.solve(sm, wg)
-    A[:, :] = minv - wg.T @ x
+    # M^-1 e_c = L^-1 (L^-T e_c) into row c of A (M^-1 is symmetric)
+    for c in range(nj):
+        x = A[c]
+        for i in range(nj):
+            x[i] = 0.0
+        x[c] = 1.0
+        for i in range(c, -1, -1):  # L^-T, leaves up: x is zero below c until then
+            xi = x[i]
+            if xi != 0.0:
+                xi = xi / ld[i]
+                x[i] = xi
+                for m in range(depth[i]):
+                    x[anc[i, m]] -= lc[i, m] * xi
+        for i in range(nj):  # L^-1, root down
+            s = x[i]
+            for m in range(depth[i]):
+                s -= lc[i, m] * x[anc[i, m]]
+            x[i] = s / ld[i]
+    # wg = G M^-1 (nc3, nj), S = wg G^T = R^T R (Cholesky), X = S^-1 wg
+    wg = np.zeros((nc3, nj))
+    for a in range(nc3):
+        ga = w.G[a]
+        for i in range(nj):
+            g = ga[i]
+            if g != 0.0:
+                row = A[i]
+                for j in range(nj):
+                    wg[a, j] += g * row[j]
+    R = np.zeros((nc3, nc3))
+    for a in range(nc3):
+        for b in range(a, nc3):
+            s = 0.0
+            for i in range(nj):
+                s += wg[a, i] * w.G[b, i]
+            R[a, b] = s
+    for a in range(nc3):
+        d = R[a, a]
+        for k in range(a):
+            d -= R[k, a] * R[k, a]
+        if not d > 0.0:
+            return nj + 1
+        d = math.sqrt(d)
+        R[a, a] = d
+        for b in range(a + 1, nc3):
+            s = R[a, b]
+            for k in range(a):
+                s -= R[k, a] * R[k, b]
+            R[a, b] = s / d
+    X = wg.copy()
+    for j in range(nj):
+        for a in range(nc3):  # R^-T
+            s = X[a, j]
+            for k in range(a):
+                s -= R[k, a] * X[k, j]
+            X[a, j] = s / R[a, a]
+        for a in range(nc3 - 1, -1, -1):  # R^-1
+            s = X[a, j]
+            for k in range(a + 1, nc3):
+                s -= R[a, k] * X[k, j]
+            X[a, j] = s / R[a, a]
+    for i in range(nj):
+        for j in range(nj):
+            s = A[i, j]
+            for a in range(nc3):
+                s -= wg[a, i] * X[a, j]
+            A[i, j] = s
     return 0
 
 
@@ -742,13 +884,17 @@ def full_jac(fb, ib, hdr, y, J):
         return info
     for i in range(nj):
         J[i, nj + i] = 1.0
-    ac = A @ c_mat  # BLAS (numba's np.dot): 52^3 multiply-adds
     for r in range(nj):
         row = J[nj + r]
         for m in range(k_idx.size):
             row[k_idx[m]] = -A[r, k_idx[m]] * kv[m]
-        for c in range(nj):
-            row[nj + c] = -ac[r, c]
+        # -(A C)[r, :] (plain loops: no BLAS thread; the inner loop vectorises)
+        for m in range(nj):
+            a = A[r, m]
+            if a != 0.0:
+                cm_row = c_mat[m]
+                for c in range(nj):
+                    row[nj + c] -= a * cm_row[c]
     return 0
 
 
@@ -784,7 +930,7 @@ _FUNCTIONS = (_a1, _a2, _a3, _trees, _trees_light, _trees_with, ancestor_runs,
               full_accelerations, ancestor_lists, crba_compact, ltl_compact,
               full_accelerations_compact, tree_pass_full, _extras, _kkt_identity, _no_mass,
               full_rhs, full_rhs_dense, _constrained_inverse, full_jac, full_mass,
-              full_inverse_mass)
+              full_inverse_mass, _station_acc_jz, full_signals, full_project, closure_at)
 _INLINE = ("_a1", "_a2", "_a3", "_trees", "_trees_light", "_trees_with", "_extras",
            "_composite_force")
 _COMPILED: dict | None = None
@@ -808,7 +954,10 @@ def _compile_copy(f, overrides: dict, suffix: str):
 def kernels() -> dict | None:
     """This module's kernels compiled by numba (with the compiled force kernels), by
     name, plus ``signals_at``: :func:`crank_slider.reduced_kernel.signals_at` with
-    :func:`full_accelerations` for the reduced KKT solve; None when numba is missing."""
+    :func:`full_accelerations` for the reduced KKT solve (the dense signals path), and
+    ``signal_row``: :func:`crank_slider.reduced_kernel.signal_row` with
+    :func:`_station_acc_jz` (what :func:`full_signals` calls); None when numba is
+    missing."""
     global _COMPILED
     if _COMPILED is None:
         fks = fk.kernels()
@@ -819,12 +968,18 @@ def kernels() -> dict | None:
 
         # fast-math without the no-NaN / no-Inf assumptions (a non-finite state stays
         # detectable), no division-by-zero checks: tree_kernel's options
-        out = _jit.compile_functions(_FUNCTIONS, overrides={"plant_forces": fks["plant_forces"]},
-                                     inline=_INLINE,
-                                     options={"fastmath": {"nsz", "arcp", "contract", "reassoc"},
-                                              "error_model": "numpy"})
+        opts = {"fastmath": {"nsz", "arcp", "contract", "reassoc"}, "error_model": "numpy"}
+        sa = _jit.compile_functions([_station_acc_jz], options=opts)
+        if sa is None:  # pragma: no cover - numba imported by force_kernels
+            return None
+        row = _compile_copy(rkm.signal_row, {"station_accelerations": sa["_station_acc_jz"]},
+                            "_jz")
+        out = _jit.compile_functions(_FUNCTIONS, overrides={"plant_forces": fks["plant_forces"],
+                                                            "signal_row": row},
+                                     inline=_INLINE, options=opts)
         if out is None:  # pragma: no cover - numba imported by force_kernels
             return None
+        out["signal_row"] = row
         rks = rkm.kernels()
         out["signals_at"] = _compile_copy(
             rkm.signals_at, {"mass_reduced": out["_no_mass"],
@@ -1000,21 +1155,72 @@ class FullKernel:
             raise np.linalg.LinAlgError(f"singular mass or closure matrix (pivot {info})")
         return a
 
+    def project(self, y: np.ndarray, tol: float) -> np.ndarray | None:
+        """The state y = (q, v, works) (ny,) moved onto the closures (positions by
+        Newton on the dependent joints to 1e-14 m in at most 50 steps, velocities with
+        G v = 0, works unchanged: ``CrankSlider.project_position`` and
+        ``project_velocity``, compiled: :func:`full_project`) if its largest closure
+        error exceeds ``tol`` (m), else None (as ``PlantODE.project_if_off``). Raises
+        ``AssemblyError`` as project_position does (residual above 1e-11 m after 50
+        steps)."""
+        from .plant import AssemblyError
+
+        nj = self.nj
+        out = np.array(y, dtype=float)
+        q, v = out[:nj], out[nj:2 * nj]
+        if not np.array_equal(self.work.q, q):  # else the last kernel call's residual
+            self.closure_residual(q)
+        if self.closure_error() <= tol:
+            return None
+        info = np.zeros(2)
+        if self._k["full_project"](self.fb, self.ib, self.hdr, q, v, 1e-14, 50, info) != 0:
+            raise np.linalg.LinAlgError("singular closure Jacobian on the dependent joints")
+        if not info[1] < 1e-11:
+            raise AssemblyError(f"closure residual {info[1]:.3g} m after 50 Newton steps")
+        return out
+
+    def closure_residual(self, q: np.ndarray) -> float:
+        """Largest closure residual (m) at joint positions q (nj,) (one light tree pass:
+        :func:`closure_at`; the residual is left in ``work.res``)."""
+        self._k["closure_at"](self.fb, self.ib, self.hdr, np.ascontiguousarray(q, dtype=float))
+        return self.closure_error()
+
     def closure_error(self) -> float:
         """Largest closure residual (m) at the state of the last kernel call."""
         return float(np.max(np.abs(self.work.res)))
 
-    def signals(self, cf: CompiledForcing, t: np.ndarray, q: np.ndarray, v: np.ndarray
-                ) -> dict[str, np.ndarray]:
+    def signals(self, cf: CompiledForcing, t: np.ndarray, q: np.ndarray, v: np.ndarray, *,
+                dense: bool = False) -> dict[str, np.ndarray]:
         """Every signal of ``reduced_kernel.SIGNAL_NAMES`` at the states (q[i], v[i]) and
         times t[i] (one compiled call for all samples; ``solver_iterations`` is 0: a direct
-        solve)."""
+        solve).
+
+        Parameters
+        ----------
+        cf : CompiledForcing
+        t : ndarray, shape (m,)
+            Times, s.
+        q, v : ndarray, shape (m, nj)
+            Joint positions (rad, m) and velocities (rad/s, m/s).
+        dense : bool
+            False (default): :func:`full_signals`, the right-hand side's compact path.
+            True: the previous path (``signals_at`` with the dense factor and the
+            per-body Jacobians), kept as the benchmark's baseline; the same values to
+            rounding (tests/test_full_kernel.py).
+        """
         from .reduced_kernel import SIGNAL_NAMES
 
         t = np.ascontiguousarray(t, dtype=float)
         q = np.ascontiguousarray(np.atleast_2d(q), dtype=float)
         v = np.ascontiguousarray(np.atleast_2d(v), dtype=float)
         out = np.zeros((t.size, len(SIGNAL_NAMES)))
+        if not dense:
+            bad = self._k["full_signals"](self.fb, self.ib, self.hdr, cf.consts, cf.gas_tab,
+                                          t, q, v, out)
+            if bad != 0:
+                raise np.linalg.LinAlgError("singular mass or closure matrix at sample "
+                                            f"{bad - 1}")
+            return {k: out[:, j].copy() for j, k in enumerate(SIGNAL_NAMES)}
         nj = self.nj
         nc3 = 3 * int(self.tree.ints[2])
         bad = self._k["signals_at"](self.tree, self.work, np.zeros(nj), cf.consts, cf.gas_tab,

@@ -485,13 +485,17 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
     forcing = Forcing(gas_model, pcc, load_fn if load_fn is not None else load_desc, friction)
     ode = PlantODE(plant, forcing, max_nfev=max_nfev, max_wall_time=max_wall_time)
     start_info = None
-    if state0 is None:
-        q, v = plant.initial_state(theta0, theta_dot0)
-        q, v, start_info = initial_deflection(ode, t0, q, v, start=start,
-                                              static_above_hz=static_above_hz)
-    else:
-        q = plant.project_position(np.asarray(state0[0], dtype=float))
-        v = plant.project_velocity(q, np.asarray(state0[1], dtype=float))
+    # one BLAS thread for the start's dense algebra too, as for the integration loop: a
+    # multithreaded call here left an OpenBLAS worker spinning ~60 ms into the loop (a
+    # second core's CPU, 0.13 s of a 0.72 s cycle on 2 loaded cores)
+    with _blas_controller().limit(limits=1, user_api="blas"):
+        if state0 is None:
+            q, v = plant.initial_state(theta0, theta_dot0)
+            q, v, start_info = initial_deflection(ode, t0, q, v, start=start,
+                                                  static_above_hz=static_above_hz)
+        else:
+            q = plant.project_position(np.asarray(state0[0], dtype=float))
+            v = plant.project_velocity(q, np.asarray(state0[1], dtype=float))
     y0 = np.concatenate([q, v, np.zeros(nw)])
     if atol is None:
         atol = rtol * 1e-3
@@ -930,4 +934,7 @@ def _full_kernel_signals(plant, forcing, compiled, t, qs, vs) -> dict | None:
         cf = compiled if compiled is not None else _compiled_forcing(plant, forcing)
     except (FullKernelUnavailable, fk.ForcingNotCompilable):
         return None
-    return kern.signals(cf, t, qs, vs)
+    # one BLAS thread, as in the integration loop: the force kernel's small dot products
+    # go through OpenBLAS, whose second thread doubled their cost on 2 loaded cores
+    with _blas_controller().limit(limits=1, user_api="blas"):
+        return kern.signals(cf, t, qs, vs)

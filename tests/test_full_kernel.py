@@ -295,3 +295,69 @@ def test_other_lumpings_against_constraint_dynamics(spec):
         lo = np.tril(kern.work.Mz)  # the factor, zero off the tree sparsity
         m_c = P.mass_matrix(other.model, other.data, qc)
         assert np.max(np.abs(lo.T @ lo - m_c)) <= 1e-12 * np.max(np.abs(m_c))
+
+
+@pytest.mark.parametrize("load", [0.0, 31.0])
+def test_compact_signals_equal_the_dense_path(plant, load):
+    # the signals on the right-hand side's compact path (full_signals: light tree
+    # pass, compact LTL factor, stations' rows jz) against the previous path
+    # (signals_at on the dense factor and the per-body Jacobians) at deflected,
+    # off-closure states with random rates (seeded): the same equations solved by
+    # two factorisations of M (condition ~1e9), so within 1e-9 of max(1, the
+    # signal's size) (the accelerations' rounding times the condition number;
+    # the test against Pinocchio above allows the same)
+    from crank_slider.reduced_kernel import _compiled_forcing
+
+    kern = full_kernel(plant).copy()
+    cf = _compiled_forcing(plant, _forcing(plant, load))
+    states = [_state(plant, th, s) for th, s in ((0.2, 31), (1.9, 32), (3.3, 33), (5.0, 34),
+                                                 (9.0, 35))]
+    q = np.array([s[0] for s in states])
+    v = np.array([s[1] for s in states])
+    t = np.linspace(0.0, 0.02, len(states))
+    new = kern.signals(cf, t, q, v)
+    old = kern.signals(cf, t, q, v, dense=True)
+    assert set(new) == set(old)
+    for k, val in old.items():
+        scale = max(1.0, float(np.max(np.abs(val))))
+        assert np.max(np.abs(new[k] - val)) <= 1e-9 * scale, k
+    # the accelerations behind them are the right-hand side's at each state: theta_ddot
+    # is p_theta . a with a from full_rhs (the same kernels on the same state), so
+    # the two differ only by the order of that dot product's sum: within its
+    # rounding bound 2 nj eps sum |p_i a_i| (the terms cancel ~1e2 to 1; seen 6e-8
+    # on 2.8e4 rad/s^2)
+    ode = PlantODE(plant, _forcing(plant, load))
+    nq = plant.nq
+    eps = np.finfo(float).eps
+    for i in range(len(states)):
+        dy = ode(t[i], np.concatenate([q[i], v[i], np.zeros(ode.nw)]))
+        p, a = kern.tree.pth_q, dy[nq:2 * nq]
+        bound = 2 * nq * eps * float(np.sum(np.abs(p * a)))
+        assert abs(new["theta_ddot"][i] - float(p @ a)) <= bound
+
+
+def test_compiled_projection_against_project_position(plant):
+    # FullKernel.project (compiled Newton on the dependent joints, then G v = 0)
+    # against CrankSlider.project_position / project_velocity (Pinocchio's
+    # residual and Jacobian, numpy solves) from deflected off-closure states: the
+    # same Newton iteration to 1e-14 m, so positions within 1e-12 rad / m (a few
+    # Newton rounding steps of the 1e-14 m residual through a Jacobian of order
+    # 0.1 m), velocities within 1e-9 of max |v| (one solve with the dependent
+    # block, condition ~1e3); the result on the closures to 1e-13 m, works kept;
+    # None where the residual is within the tolerance
+    kern = full_kernel(plant).copy()
+    nj = plant.nq
+    for theta, seed in ((0.4, 41), (2.5, 42), (4.4, 43)):
+        q, v = _state(plant, theta, seed)
+        y = np.concatenate([q, v, np.arange(9.0)])
+        res0 = float(np.max(np.abs(plant.closure_residual(q))))
+        assert res0 > 1e-6  # really off the closures
+        out = kern.project(y, 1e-10)
+        q_ref = plant.project_position(q)
+        v_ref = plant.project_velocity(q_ref, v)
+        assert np.max(np.abs(out[:nj] - q_ref)) <= 1e-12
+        assert np.max(np.abs(out[nj:2 * nj] - v_ref)) <= 1e-9 * np.max(np.abs(v_ref))
+        assert np.max(np.abs(plant.closure_residual(out[:nj]))) <= 1e-13
+        assert np.array_equal(out[2 * nj:], np.arange(9.0))
+        assert kern.project(y, 2 * res0) is None
+        assert kern.project(out, 1e-10) is None
