@@ -31,6 +31,7 @@ from scipy.integrate._ivp import dop853_coefficients as _dc
 
 from . import _jit
 from . import force_kernels as fk
+from ._compiled_dense import _CompiledDense
 from .reduced_kernel import N_WORKS, reduced_rhs
 from .reduced_kernel import kernels as _reduced_kernels
 from .tree_kernel import export_tree, new_work
@@ -527,37 +528,11 @@ class RigidKernel:
             raise np.linalg.LinAlgError(f"singular KKT matrix at sample {bad - 1}")
         return {name: out[:, j].copy() for j, name in enumerate(RIGID_SIGNAL_NAMES)}
 
-    def dense(self, ts: np.ndarray, yold: np.ndarray, fd: np.ndarray) -> Dop853Dense:
+    def dense(self, ts: np.ndarray, yold: np.ndarray, fd: np.ndarray) -> _CompiledDense:
         """The dense output of a run's steps (as scipy's ``OdeSolution``)."""
-        return Dop853Dense(ts, yold, fd, self._k["dense_eval"])
+        return _CompiledDense(ts, yold, fd, self._k["dense_eval"])
 
 
-class Dop853Dense:
-    """scipy's ``OdeSolution`` of DOP853 steps, evaluated by the compiled :func:`dense_eval`:
-    call with times (m,) or a scalar to get states (n, m) or (n,)."""
-
-    def __init__(self, ts, yold, fd, kernel) -> None:
-        self.ts = np.ascontiguousarray(ts, dtype=float)
-        self.yold = np.ascontiguousarray(yold, dtype=float)
-        self.fd = np.ascontiguousarray(fd, dtype=float)
-        self._kernel = kernel
-
-    @property
-    def t_min(self) -> float:
-        return float(self.ts[0])
-
-    @property
-    def t_max(self) -> float:
-        return float(self.ts[-1])
-
-    def step(self, i: int) -> Dop853Dense:
-        """The interpolant of step i alone (scipy's per-step ``DenseOutput``)."""
-        return Dop853Dense(self.ts[i:i + 2], self.yold[i:i + 1], self.fd[i:i + 1],
-                           self._kernel)
-
-    def __call__(self, t) -> np.ndarray:
-        a = np.asarray(t, dtype=float)
-        tt = np.ascontiguousarray(np.atleast_1d(a))
-        out = self._kernel(self.ts, self.yold, self.fd, tt,
-                           np.empty((self.yold.shape[1], tt.size)))
-        return out[:, 0] if a.ndim == 0 else out
+#: the dense output of DOP853 steps: the class both compiled loops return (its coefficients
+#: also as ``.fd``); the name stays for callers that imported it
+Dop853Dense = _CompiledDense

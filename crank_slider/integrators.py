@@ -418,6 +418,21 @@ class FixedStepRK4:
                        [np.array(x).reshape(-1, y.size) for x in y_ev])
 
 
+@dataclass
+class _ChunkStart:
+    """A compiled chunk's start (:meth:`_CompiledKernelCache._chunk_start`): the kernel,
+    the span (s), the initial state (n,), the carried first step (s, or None) and the
+    events' handler."""
+
+    rk: Any
+    t_a: float
+    t_b: float
+    y0: np.ndarray
+    n: int
+    first: float | None
+    evs: _StepEvents
+
+
 class _CompiledKernelCache:
     """What CompiledRK4 and CompiledDOP853 share: the compiled kernel of a PlantODE, made
     once per PlantODE and remembered with the reason when there is none, and the
@@ -458,6 +473,52 @@ class _CompiledKernelCache:
         ode.__dict__[self._cache_name] = (kern, reason)
         self.fallback_reason = reason
         return kern
+
+    def _chunk_start(self, ode, t_span, y0, rtol, atol, events
+                     ) -> tuple[Segment | None, _ChunkStart | None]:
+        """What CompiledDOP853 and CompiledRadau do before their loop: the compiled kernel
+        or, without one, the chunk run in Python (``self._python``), counted either way;
+        an empty span (t_a == t_b) as ``solve_ivp`` ends it (success, one point: the
+        compiled loops' initial-step rule gives h0 = 0 there, which they reported as a
+        too-small step); the carried first step of a chunk that continues the previous
+        one (``self._last``); the events' :class:`_StepEvents`.
+
+        Returns
+        -------
+        (segment, None)
+            The chunk is done (Python fallback or empty span).
+        (None, start)
+            Run the compiled loop from ``start`` (:class:`_ChunkStart`).
+        """
+        rk = self.kernel(ode)
+        if rk is None:
+            _chunk_counts(ode)[1] += 1
+            return self._python.integrate(ode, t_span, y0, rtol=rtol, atol=atol,
+                                          events=events), None
+        _chunk_counts(ode)[0] += 1
+        t_a, t_b = float(t_span[0]), float(t_span[1])
+        y0 = np.asarray(y0, dtype=float)
+        n = y0.size
+        if t_b == t_a:
+            return Segment(t_b, y0.copy(), _Hermite(np.array([t_a]), y0[None, :].copy(),
+                                                    np.zeros((1, n))), 0,
+                           "The solver successfully reached the end of the integration "
+                           "interval.", [np.zeros(0) for _ in events],
+                           [np.zeros((0, n)) for _ in events]), None
+        last = self._last
+        first = None
+        if last is not None and last[0] is ode and abs(last[1] - t_a) <= 1e-12 * max(1.0,
+                                                                                    abs(t_a)):
+            first = min(last[2], t_b - t_a)
+        return None, _ChunkStart(rk, t_a, t_b, y0, n, first, _StepEvents(events, t_a, y0, rk))
+
+    def _carry(self, ode, ts: np.ndarray) -> None:
+        """Remember a finished chunk's last step for the next chunk, as SolveIvp does: the
+        last step ends at t_b (clipped); the one before it is the solver's own choice
+        when there are several."""
+        h = float(ts[-1] - ts[-2]) if ts.size < 3 else float(max(ts[-1] - ts[-2],
+                                                                  ts[-2] - ts[-3]))
+        self._last = (ode, float(ts[-1]), h)
 
     def run_info(self, ode) -> dict:
         """Stats for ``simulate``: ``compiled`` (every chunk compiled), the chunks run each
@@ -812,6 +873,14 @@ class _StepEvents:
                 return True
         return False
 
+    def restart(self, t: float, y: np.ndarray) -> None:
+        """The event values carried to the next step taken at (t, y) (s, (n,)): after a
+        step projection the next step starts at the projected state, not at the end
+        of the last step's dense output."""
+        if self.events:
+            self.g_last[:] = [float(_event_values(ev, np.array([t]), y[None, :],
+                                                  self._holder)[0]) for ev in self.events]
+
     def found(self, n: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """(t_events, y_events) as Segment holds them: per event (k,) and (k, n)."""
         return ([np.array(x) for x in self.t_ev],
@@ -902,20 +971,10 @@ class CompiledDOP853(_CompiledKernelCache):
         from .dop853_kernel import STATUS_BUDGET, STATUS_FINISHED, STATUS_SINGULAR
         from .dynamics import BudgetExceeded
 
-        rk = self.kernel(ode)
-        if rk is None:
-            _chunk_counts(ode)[1] += 1
-            return self._python.integrate(ode, t_span, y0, rtol=rtol, atol=atol, events=events)
-        _chunk_counts(ode)[0] += 1
-        t_a, t_b = float(t_span[0]), float(t_span[1])
-        y0 = np.asarray(y0, dtype=float)
-        n = y0.size
-        last = self._last
-        first = None
-        if last is not None and last[0] is ode and abs(last[1] - t_a) <= 1e-12 * max(1.0,
-                                                                                    abs(t_a)):
-            first = min(last[2], t_b - t_a)
-        evs = _StepEvents(events, t_a, y0, rk)
+        done, c = self._chunk_start(ode, t_span, y0, rtol, atol, events)
+        if done is not None:
+            return done
+        rk, t_a, t_b, y0, n, first, evs = c.rk, c.t_a, c.t_b, c.y0, c.n, c.first, c.evs
         on_batch = None
         if evs.events:
             def on_batch(ts_b, yold_b, fd_b, y_b, paused):
@@ -946,11 +1005,7 @@ class CompiledDOP853(_CompiledKernelCache):
             msg = (f"singular KKT matrix near t = {ts[-1]:.6g} s" if status == STATUS_SINGULAR
                    else "Required step size is less than spacing between numbers.")
             return Segment(float(ts[-1]), y_end.copy(), sol, -1, msg, t_evs, y_evs)
-        # as SolveIvp: the last step ends at t_b (clipped); the one before it is the
-        # solver's own choice when there are several
-        h = float(ts[-1] - ts[-2]) if ts.size < 3 else float(max(ts[-1] - ts[-2],
-                                                                  ts[-2] - ts[-3]))
-        self._last = (ode, float(ts[-1]), h)
+        self._carry(ode, ts)
         return Segment(t_b, y_end.copy(), sol, 0,
                        "The solver successfully reached the end of the integration interval.",
                        t_evs, y_evs)
@@ -975,10 +1030,13 @@ class CompiledRadau(_CompiledKernelCache):
     the previous one starts with its last step, as :class:`SolveIvp` does.
 
     Step projection (``project_tol``, m): after an accepted step whose closure
-    error exceeds it, the state is projected onto the closures
-    (:meth:`~crank_slider.dynamics.PlantODE.project_if_off`) and ``f``
-    refreshed there, as ``SolveIvp(project_tol=...)`` does; not after a chunk's
-    last step (``simulate`` projects at every chunk's end anyway).
+    error exceeds it, the state is projected onto the closures (what
+    :meth:`~crank_slider.dynamics.PlantODE.project_if_off` does, compiled:
+    :meth:`~crank_slider.full_kernel.FullKernel.project`) and ``f`` refreshed
+    there (a right-hand side within ``max_nfev``), before the events see the
+    step's end, as ``SolveIvp(project_tol=...)`` does; not after a chunk's last
+    step (``simulate`` projects at every chunk's end anyway). An empty span
+    (t_a == t_b) is a one-point success, as in ``solve_ivp``.
 
     Events as :class:`CompiledDOP853` handles them (scipy's own event
     functions on each step's dense output; terminal events with a ``linear``
@@ -1068,26 +1126,17 @@ class CompiledRadau(_CompiledKernelCache):
 
         from .dynamics import BudgetExceeded
         from .radau_kernel import (
+            S_T,
             STATUS_BUDGET,
             STATUS_FINISHED,
             STATUS_SINGULAR,
             STATUS_TOO_SMALL,
         )
 
-        rk = self.kernel(ode)
-        if rk is None:
-            _chunk_counts(ode)[1] += 1
-            return self._python.integrate(ode, t_span, y0, rtol=rtol, atol=atol, events=events)
-        _chunk_counts(ode)[0] += 1
-        t_a, t_b = float(t_span[0]), float(t_span[1])
-        y0 = np.asarray(y0, dtype=float)
-        n = y0.size
-        last = self._last
-        first = None
-        if last is not None and last[0] is ode and abs(last[1] - t_a) <= 1e-12 * max(1.0,
-                                                                                    abs(t_a)):
-            first = min(last[2], t_b - t_a)
-        evs = _StepEvents(events, t_a, y0, rk)
+        done, c = self._chunk_start(ode, t_span, y0, rtol, atol, events)
+        if done is not None:
+            return done
+        rk, t_a, t_b, y0, n, first, evs = c.rk, c.t_a, c.t_b, c.y0, c.n, c.first, c.evs
         deadline = ode._deadline
         over = []
 
@@ -1102,7 +1151,11 @@ class CompiledRadau(_CompiledKernelCache):
         tol = self.project_tol
 
         def projector(y):
-            return ode.project_if_off(y, tol)
+            out = self._project(ode, rk, y, tol)
+            if out is not None:
+                # the events' values carried to the next step: the projected state's
+                evs.restart(float(rk.st[S_T]), out)
+            return out
 
         cap = np.inf if ode.max_nfev is None else ode.max_nfev - ode.nfev
         status, ts, yold, qd, y_end, counts = rk.run(
@@ -1142,14 +1195,19 @@ class CompiledRadau(_CompiledKernelCache):
                 msg = f"compiled Radau stopped with status {status}"
             return Segment(float(ts[-1]), y_end.copy(), sol, -1, msg, t_evs, y_evs,
                            **seg_counts)
-        # as SolveIvp: the last step ends at t_b (clipped); the one before it is the
-        # solver's own choice when there are several
-        h = float(ts[-1] - ts[-2]) if ts.size < 3 else float(max(ts[-1] - ts[-2],
-                                                                  ts[-2] - ts[-3]))
-        self._last = (ode, float(ts[-1]), h)
+        self._carry(ode, ts)
         return Segment(t_b, y_end.copy(), sol, 0,
                        "The solver successfully reached the end of the integration interval.",
                        t_evs, y_evs, **seg_counts)
+
+    @staticmethod
+    def _project(ode, rk, y: np.ndarray, tol: float) -> np.ndarray | None:
+        """The step projection: ``y`` moved onto the closures if its closure error
+        exceeds ``tol`` (m), else None, as ``PlantODE.project_if_off`` does, in one
+        compiled call on the run's kernel copy (:meth:`FullKernel.project
+        <crank_slider.full_kernel.FullKernel.project>`: 1.2 ms of Python and
+        Pinocchio a projection before, 34 a cycle at 1432 rpm)."""
+        return rk.fkl.project(y, tol)
 
     def run_info(self, ode) -> dict:
         """:meth:`_CompiledKernelCache.run_info` plus the compiled chunks' accepted

@@ -33,10 +33,13 @@ part (``tests/test_compiled_radau.py``).
 
 What ``SolveIvp("Radau", project_tol=...)`` adds to scipy's loop is here too:
 after an accepted step whose closure error (the right-hand side's residual at
-the step's end, ``TreeWork.res``) exceeds ``proj_tol`` the loop pauses; the
-caller projects the state onto the closures (Python:
-:meth:`~crank_slider.dynamics.PlantODE.project_if_off`, a few times a chunk),
-refreshes ``f`` by :func:`rhs_into` and resumes. Stop events with a linear
+the step's end, ``TreeWork.res``) exceeds ``proj_tol`` the loop pauses;
+:meth:`RadauKernel.run` projects the state onto the closures (its
+``projector``: :meth:`~crank_slider.full_kernel.FullKernel.project`, compiled,
+a few times a chunk) after ``on_batch`` has seen the steps (events are located
+on the steps' own dense output, which ends at the unprojected state), refreshes
+``f`` by :func:`rhs_into` (within the right-hand-side budget) and the stop
+events' values at the projected state, and resumes. Stop events with a linear
 form pause the loop after the step across which they change sign, as in
 :mod:`crank_slider.dop853_kernel`.
 
@@ -54,6 +57,7 @@ import numpy as np
 from scipy.integrate._ivp import radau as _sr
 
 from . import _jit
+from ._compiled_dense import _CompiledDense
 from .full_kernel import _N_TREE, _WORK_LAYOUT, full_jac, full_rhs
 from .full_kernel import kernels as _full_kernels
 
@@ -742,7 +746,9 @@ class RadauKernel:
             Closure error (m) after which the state is projected (0: never).
         projector : callable
             ``projector(y)``: the projected state, or None where it is on the closures
-            to ``proj_tol`` (``PlantODE.project_if_off``).
+            to ``proj_tol`` (``FullKernel.project``); called after ``on_batch``, the
+            refresh of f there counted within ``max_nfev`` (``STATUS_BUDGET`` where
+            none is left), the stop events' values then taken at the projected state.
 
         Returns
         -------
@@ -791,6 +797,9 @@ class RadauKernel:
             if status not in (STATUS_RUNNING, STATUS_PAUSED):
                 break
             if st[S_PROJ] != 0.0 and projector is not None:
+                if st[S_NFEV] + 1 > max_nfev:  # no right-hand side left for f there
+                    status = STATUS_BUDGET
+                    break
                 out = projector(y)
                 if out is not None:
                     y[:] = out
@@ -798,6 +807,9 @@ class RadauKernel:
                         status = STATUS_SINGULAR
                         break
                     nproj += 1
+                    # the stop events' values carried to the next step: the projected
+                    # state's (the events located in the last step saw its own end)
+                    g_prev[:] = rows @ y + cs
             if grow and status == STATUS_RUNNING:
                 max_steps = min(4 * max_steps, 8192)
         ts = np.concatenate(parts_t)
@@ -807,36 +819,11 @@ class RadauKernel:
                   "steps": int(st[S_NSTEP]), "rejected": int(st[S_NREJ]), "nproj": nproj}
         return int(status), ts, yold, qd, y, counts
 
-    def dense(self, ts: np.ndarray, yold: np.ndarray, qd: np.ndarray) -> RadauDense:
+    def dense(self, ts: np.ndarray, yold: np.ndarray, qd: np.ndarray) -> _CompiledDense:
         """The dense output of a run's steps (as scipy's ``OdeSolution``)."""
-        return RadauDense(ts, yold, qd, self._k["dense_eval"])
+        return _CompiledDense(ts, yold, qd, self._k["dense_eval"])
 
 
-class RadauDense:
-    """scipy's ``OdeSolution`` of Radau steps, evaluated by the compiled :func:`dense_eval`:
-    call with times (m,) or a scalar (s) to get states (n, m) or (n,)."""
-
-    def __init__(self, ts, yold, qd, kernel) -> None:
-        self.ts = np.ascontiguousarray(ts, dtype=float)
-        self.yold = np.ascontiguousarray(yold, dtype=float)
-        self.qd = np.ascontiguousarray(qd, dtype=float)
-        self._kernel = kernel
-
-    @property
-    def t_min(self) -> float:
-        return float(self.ts[0])
-
-    @property
-    def t_max(self) -> float:
-        return float(self.ts[-1])
-
-    def step(self, i: int) -> RadauDense:
-        """The interpolant of step i alone (scipy's per-step ``RadauDenseOutput``)."""
-        return RadauDense(self.ts[i:i + 2], self.yold[i:i + 1], self.qd[i:i + 1], self._kernel)
-
-    def __call__(self, t) -> np.ndarray:
-        a = np.asarray(t, dtype=float)
-        tt = np.ascontiguousarray(np.atleast_1d(a))
-        out = self._kernel(self.ts, self.yold, self.qd, tt,
-                           np.empty((self.yold.shape[1], tt.size)))
-        return out[:, 0] if a.ndim == 0 else out
+#: the dense output of Radau steps: the class both compiled loops return (its coefficients
+#: also as ``.qd``); the name stays for callers that imported it
+RadauDense = _CompiledDense

@@ -289,3 +289,19 @@ def test_stop_event_in_the_chunks_last_step(rigid):
         r = simulate(rigid, (0.0, 2 * target / w), theta_dot0=w, events=[ev], method=method)
         assert r.status == 1 and r.t_events[0].size == 1, (method, r.message)
         assert r.theta[-1] == pytest.approx(target, abs=1e-9)
+
+
+def test_empty_span_is_a_one_point_success(rigid):
+    # solve_ivp on (t, t) ends at once with success and the initial state; the
+    # compiled loop shares CompiledRadau's start (_chunk_start), which returns the
+    # one-point success before the loop (its initial-step rule gives h0 = 0):
+    # the initial state exactly, nothing integrated
+    ode = PlantODE(rigid, _forcings(rigid)[1])
+    q, v = rigid.assemble(0.3, W)
+    y0 = np.concatenate([q, v, np.zeros(9)])
+    atol = _atol(rigid, 1e-8, W)
+    ref = solve_ivp(ode, (0.01, 0.01), y0, method="DOP853", rtol=1e-8, atol=atol)
+    assert ref.status == 0
+    seg = CompiledDOP853().integrate(ode, (0.01, 0.01), y0, rtol=1e-8, atol=atol)
+    assert seg.status == 0 and seg.t_end == 0.01 and np.array_equal(seg.y_end, y0)
+    assert np.array_equal(seg.sol(np.array([0.01]))[:, 0], y0)

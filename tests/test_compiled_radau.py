@@ -306,3 +306,116 @@ def test_gas_default_compiles(plant):
     k = integ.kernel(ode)
     assert k is not None and integ.fallback_reason is None
     assert k.fkl is ode.full_kernel and k.fkl is not full_kernel(plant)
+
+
+def _free_start(plant):
+    """simulate's stiff-static start at 1432 rpm (no gas, no friction) and its PlantODE."""
+    r0 = simulate(plant, (0.0, 1e-6), theta_dot0=W, gas=None, friction=False)
+    y0 = np.concatenate([r0.q[0], r0.v[0], np.zeros(9)])
+    return y0, PlantODE(plant, Forcing(None, 0.0, 0.0, False))
+
+
+def test_empty_span_is_a_one_point_success(plant):
+    # solve_ivp on (t, t) ends at once with success and the initial state; the
+    # compiled loop's initial-step rule gives h0 = 0 there, which ended
+    # STATUS_TOO_SMALL (a failed chunk) before: now a one-point success whose
+    # dense output is the initial state (exactly: nothing is integrated)
+    y0, ode = _free_start(plant)
+    atol = _atol(plant, 1e-4, W)
+    ref = solve_ivp(ode, (0.01, 0.01), y0, method="Radau", rtol=1e-4, atol=atol)
+    assert ref.status == 0
+    seg = CompiledRadau(project_tol=3e-10).integrate(ode, (0.01, 0.01), y0, rtol=1e-4,
+                                                     atol=atol)
+    assert seg.status == 0 and seg.success and seg.t_end == 0.01
+    assert np.array_equal(seg.y_end, y0)
+    assert np.array_equal(seg.sol(np.array([0.01]))[:, 0], y0)
+
+
+def test_dense_output_is_one_class_for_both_loops():
+    # RadauDense and Dop853Dense are the one _CompiledDense (the names kept for
+    # callers that imported them); its coefficients under both old names
+    from crank_slider import dop853_kernel as dkm
+    from crank_slider._compiled_dense import _CompiledDense
+
+    assert rkm.RadauDense is dkm.Dop853Dense is _CompiledDense
+    k = rkm.kernels()
+    # one Radau step of y' = 1 from y = 0 over [0, 2]: Q = (h, 0, 0) per entry (the
+    # cubic y_old + Q (x, x^2, x^3), x = t / h) gives y(t) = t exactly
+    d = _CompiledDense(np.array([0.0, 2.0]), np.zeros((1, 2)),
+                       np.array([[[2.0, 0.0, 0.0], [2.0, 0.0, 0.0]]]), k["dense_eval"])
+    assert d.qd is d.fd is d.coef
+    assert np.array_equal(d(np.array([0.5, 1.5])), np.array([[0.5, 1.5], [0.5, 1.5]]))
+    assert d(1.0).shape == (2,) and d.step(0).t_max == 2.0
+
+
+def test_projection_refreshes_the_event_values(plant):
+    # after a step projection the event values carried to the next step are the
+    # projected state's (as scipy's loop sees them: SolveIvp projects inside the
+    # step), not the unprojected end's. A projector that moves a work entry
+    # (no feedback on the motion) by +1000 J across an event's zero at its
+    # first call: the projection is not a step, so no step may report a sign
+    # change of that event afterwards. Before the fix the stop row saw one in the
+    # next step (a pause with st[S_STOP]) and the _StepEvents handler a zero it
+    # could not bracket (brentq: no sign change on the step's dense output)
+    y0, ode = _free_start(plant)
+    rk = rkm.RadauKernel(ode)
+    iw = 2 * rk.nj  # the first work entry
+    c = -(y0[iw] + 500.0)  # g = y[iw] + c: -500 J at the start, +500 after the shift
+    calls = []
+
+    def shift_once(y):
+        calls.append(1)
+        if len(calls) > 1:
+            return None
+        out = y.copy()
+        out[iw] += 1000.0
+        return out
+
+    rows = np.zeros((1, rk.n))
+    rows[0, iw] = 1.0
+    paused = []
+    t_b = math.radians(10.0) / W
+    atol = _atol(plant, 1e-4, W)
+    status, ts, *_, y_end, counts = rk.run(
+        0.0, t_b, y0, 1e-4, atol, None, stop=(rows, np.array([c]), np.zeros(1)),
+        on_batch=lambda ts_b, yo, y, dense, p: paused.append(p) or False,
+        proj_tol=1e-300, projector=shift_once)
+    assert status == rkm.STATUS_FINISHED and counts["nproj"] == 1 and len(calls) > 1
+    assert y_end[iw] + c > 0  # the shift is in the state
+    assert not any(paused), paused
+
+    class Shifted(CompiledRadau):
+        @staticmethod
+        def _project(ode, rk, y, tol):
+            return shift_once(y)
+
+    def g(t, y):
+        return float(y[iw]) + c
+
+    calls.clear()
+    seg = Shifted(project_tol=1e-300).integrate(PlantODE(plant, Forcing(None, 0.0, 0.0, False)),
+                                               (0.0, t_b), y0, rtol=1e-4, atol=atol,
+                                               events=[g])
+    assert seg.success and seg.nproj == 1, seg.message
+    assert seg.t_events[0].size == 0
+
+
+def test_max_nfev_counts_the_refresh_after_a_projection(plant):
+    # the f refresh after a projection is a right-hand side like the loop's own:
+    # within max_nfev. A projector that always returns a copy (a projection at
+    # every pause) and every step pausing for it (proj_tol 1e-300 m); each cap
+    # from 5 to 60 right-hand sides: the run never spends more than its cap
+    # (before the fix a cap reached at a pause was passed by one), and stops
+    # with STATUS_BUDGET where the cap is short of the span
+    y0, ode = _free_start(plant)
+    rk = rkm.RadauKernel(ode)
+    atol = _atol(plant, 1e-4, W)
+    t_b = math.radians(10.0) / W
+    seen_proj = 0
+    for cap in range(5, 61):
+        status, *_, counts = rk.run(0.0, t_b, y0, 1e-4, atol, None, max_nfev=cap,
+                                    proj_tol=1e-300, projector=lambda y: y.copy())
+        assert counts["nfev"] <= cap, (cap, counts)
+        assert status == rkm.STATUS_BUDGET, (cap, status)
+        seen_proj = max(seen_proj, counts["nproj"])
+    assert seen_proj >= 3  # the caps fall at and around refreshes
