@@ -265,6 +265,30 @@ def _without_full_kernel():
         fkm.full_kernel = real
 
 
+@contextlib.contextmanager
+def _previous_signals_and_projection():
+    """The full plant's output signals on the previous kernel path (``signals_at`` on the
+    dense factor: ``FullKernel.signals(..., dense=True)``) and CompiledRadau's step
+    projection through ``PlantODE.project_if_off`` (Python and Pinocchio) instead of
+    the compiled ``FullKernel.project``: the code before this round's changes to
+    those two, for a ratio in the same process."""
+    import crank_slider.full_kernel as fkm
+    from crank_slider.integrators import CompiledRadau
+
+    sig0, proj0 = fkm.FullKernel.signals, CompiledRadau.__dict__["_project"]
+
+    def dense_signals(self, cf, t, q, v, *, dense=True):
+        return sig0(self, cf, t, q, v, dense=True)
+
+    fkm.FullKernel.signals = dense_signals
+    CompiledRadau._project = staticmethod(lambda ode, rk, y, tol: ode.project_if_off(y, tol))
+    try:
+        yield
+    finally:
+        fkm.FullKernel.signals = sig0
+        CompiledRadau._project = proj0
+
+
 def _split_run(plant, **kw) -> dict:
     """One run (simulate's defaults, ``kw`` changing them) with the time inside the
     Python-called right-hand sides, the Jacobians, the compiled Radau loop
@@ -275,6 +299,7 @@ def _split_run(plant, **kw) -> dict:
     import importlib
 
     from crank_slider.dynamics import PlantODE
+    from crank_slider.full_kernel import FullKernel
     from crank_slider.radau_kernel import RadauKernel
 
     sim_mod = importlib.import_module("crank_slider.simulate")  # the module, not the function
@@ -282,7 +307,7 @@ def _split_run(plant, **kw) -> dict:
     spent = {"rhs": [0.0, 0.0], "jac": [0.0, 0.0], "signals": [0.0, 0.0],
              "compiled_radau": [0.0, 0.0], "projection": [0.0, 0.0]}
     originals = (PlantODE.__call__, PlantODE.jac, sim_mod._signals, RadauKernel.run,
-                 PlantODE.project_if_off)
+                 PlantODE.project_if_off, FullKernel.project)
 
     def timed(fn, key):
         def wrapper(*a, **k):
@@ -298,12 +323,13 @@ def _split_run(plant, **kw) -> dict:
     PlantODE.jac = timed(originals[1], "jac")
     sim_mod._signals = timed(originals[2], "signals")
     RadauKernel.run = timed(originals[3], "compiled_radau")
-    PlantODE.project_if_off = timed(originals[4], "projection")
+    PlantODE.project_if_off = timed(originals[4], "projection")  # scipy's path, or before
+    FullKernel.project = timed(originals[5], "projection")  # CompiledRadau's, compiled
     try:
         row = _run(plant, 1, **kw)
     finally:
         (PlantODE.__call__, PlantODE.jac, sim_mod._signals, RadauKernel.run,
-         PlantODE.project_if_off) = originals
+         PlantODE.project_if_off, FullKernel.project) = originals
     # the projections run inside RadauKernel.run: count them once
     for i in range(2):
         spent["compiled_radau"][i] = max(0.0, spent["compiled_radau"][i]
@@ -363,6 +389,10 @@ def full_plant(repeats: int = 3, log=print) -> dict:
       ``repeats`` (wall and CPU real-time factors, counts): the compiled Radau
       loop (:class:`~crank_slider.integrators.CompiledRadau`) on the compiled
       right-hand side, Jacobian and signals of :mod:`crank_slider.full_kernel`.
+    - ``previous signals and projection``: the default with the output signals on
+      the previous kernel path (``FullKernel.signals(..., dense=True)``) and the
+      step projection through ``PlantODE.project_if_off`` (Python, Pinocchio)
+      instead of the compiled ``FullKernel.project``: what those two bought.
     - ``scipy Radau``: the same with ``SolveIvp("Radau", project_tol=3e-10)``,
       the default before CompiledRadau (scipy's Radau through LAPACK calling the
       compiled right-hand side from Python).
@@ -397,9 +427,12 @@ def full_plant(repeats: int = 3, log=print) -> dict:
     before = SolveIvp("Radau", carry_step=False, lapack=False)
     scipy_radau = SolveIvp("Radau", project_tol=plant.default_step_projection_tol)
     simulate(plant, (0.0, 1e-4), theta_dot0=W, method=scipy_radau)
-    rows = {"default": [], "scipy Radau": [], "pinocchio path": [], "integrator before": []}
+    rows = {"default": [], "previous signals and projection": [], "scipy Radau": [],
+            "pinocchio path": [], "integrator before": []}
     for _ in range(repeats):  # interleaved: all see the same machine load
         rows["default"].append(_run(plant, 1))
+        with _previous_signals_and_projection():
+            rows["previous signals and projection"].append(_run(plant, 1))
         rows["scipy Radau"].append(_run(plant, 1, method=scipy_radau))
         with _without_full_kernel():
             rows["pinocchio path"].append(_run(plant, 1))
@@ -415,6 +448,9 @@ def full_plant(repeats: int = 3, log=print) -> dict:
             f"(cpu-based {best['real_time_factor_cpu']:.4f}), nfev {best['nfev']}, njev "
             f"{best['njev']}, nlu {best['nlu']}, residual "
             f"{best['max_constraint_residual_m']:.2e} m, load {best['loadavg']}")
+    out["speed-up of the compact signals and compiled projection (wall, cpu)"] = (
+        out["previous signals and projection"]["wall_best_s"] / out["default"]["wall_best_s"],
+        min(out["previous signals and projection"]["cpus"]) / min(out["default"]["cpus"]))
     out["speed-up of full_kernel (cpu)"] = (min(out["pinocchio path"]["cpus"])
                                             / min(out["scipy Radau"]["cpus"]))
     out["speed-up of CompiledRadau over scipy's Radau (cpu)"] = (
@@ -424,6 +460,11 @@ def full_plant(repeats: int = 3, log=print) -> dict:
     out["speed-up of the integrator settings (cpu)"] = (
         min(out["integrator before"]["cpus"]) / min(out["default"]["cpus"]))
     out["split"] = sp = _split_run(plant)
+    with _previous_signals_and_projection():
+        out["split previous signals and projection"] = sp0 = _split_run(plant)
+    log(f"split of one run with the previous signals and projection (cpu s): total "
+        f"{sp0['cpu_s']:.3f}, compiled Radau loop {sp0['compiled_radau_cpu_s']:.3f}, step "
+        f"projections {sp0['projection_cpu_s']:.3f}, signals {sp0['signals_cpu_s']:.3f}")
     log(f"split of one default run (cpu s): total {sp['cpu_s']:.3f}, compiled Radau loop "
         f"{sp['compiled_radau_cpu_s']:.3f} ({sp['nfev']} rhs, {sp['njev']} jac, {sp['nlu']} "
         f"LU), step projections {sp['projection_cpu_s']:.3f}, signals "
@@ -452,19 +493,23 @@ def full_plant(repeats: int = 3, log=print) -> dict:
         jac_pin = _best_us(lambda: ode_pin.jac(0.0, y), 30)
         n = res.t.size
         sig_now = _best_us(lambda: _signals(*sig_args), 1, repeats)
+        with _previous_signals_and_projection():
+            sig_dense = _best_us(lambda: _signals(*sig_args), 1, repeats)
         sig_pin = _best_us(lambda: _signals(*sig_args, kernel=False), 1, repeats)
     out["rhs_us"] = {"full_kernel": rhs_now, "pinocchio path": rhs_pin,
                      "ratio (cpu)": rhs_pin[1] / rhs_now[1]}
     out["jacobian_us"] = {"full_kernel": jac_now, "pinocchio kkt inverse": jac_pin,
                           "ratio (cpu)": jac_pin[1] / jac_now[1]}
     out["signals_us_per_sample"] = {"full_kernel": [x / n for x in sig_now],
+                                    "previous kernel path (dense)": [x / n for x in sig_dense],
                                     "pinocchio path": [x / n for x in sig_pin],
                                     "ratio (cpu)": sig_pin[1] / sig_now[1]}
     out["signals_samples"] = int(n)
     log(f"one call (wall, cpu us): rhs {rhs_now[0]:.1f}, {rhs_now[1]:.1f} against "
         f"{rhs_pin[0]:.1f}, {rhs_pin[1]:.1f} (cpu ratio {out['rhs_us']['ratio (cpu)']:.2f}); "
         f"jac {jac_now[0]:.0f}, {jac_now[1]:.0f} against {jac_pin[0]:.0f}, {jac_pin[1]:.0f}; "
-        f"signals per sample {sig_now[0] / n:.1f}, {sig_now[1] / n:.1f} against "
+        f"signals per sample {sig_now[0] / n:.1f}, {sig_now[1] / n:.1f} against the previous "
+        f"kernel path's {sig_dense[0] / n:.1f}, {sig_dense[1] / n:.1f} and "
         f"{sig_pin[0] / n:.1f}, {sig_pin[1] / n:.1f} ({n} samples)")
     return out
 
