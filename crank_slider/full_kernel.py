@@ -776,11 +776,11 @@ def full_rhs_dense(fb, ib, hdr, consts, gas_tab, t, y, dy):
 
 def _constrained_inverse(fb, ib, hdr, q):
     """A = M^-1 - M^-1 G^T (G M^-1 G^T)^-1 G M^-1 (nj, nj) at joint positions q (zero
-    velocity) into the ``a_inv`` buffer (1/(kg m^2), 1/kg): M^-1 = L^-1 L^-T column by
-    column from the compact LTL factor (also left dense in ``w.Mz``, zero off the tree
-    sparsity), the 3 nc x 3 nc Schur matrix by Cholesky; plain loops, no BLAS or
-    LAPACK call (numba's np.linalg and @ go through OpenBLAS, whose threads ran
-    beside the Radau loop). Returns 0 or the singular pivot."""
+    velocity) into the ``a_inv`` buffer (1/(kg m^2), 1/kg): M^-1 = L^-1 L^-T from the
+    compact LTL factor (L also left dense in ``w.Mz``, zero off the tree sparsity; L^-1
+    by rows over each joint's ancestors), the 3 nc x 3 nc Schur matrix by Cholesky;
+    plain loops, no BLAS or LAPACK call (numba's np.linalg and @ go through OpenBLAS,
+    whose threads ran beside the Radau loop). Returns 0 or the singular pivot."""
     tr, w = _trees_light(fb, ib, hdr)
     (_, _, _, _, _, _, _, _, _, A, vz, anc, depth, _, ld, lc, _, _, cm, ch,
      ci) = _extras(fb, ib, hdr)
@@ -798,24 +798,31 @@ def _constrained_inverse(fb, ib, hdr, q):
         L[i, i] = ld[i]
         for m in range(depth[i]):
             L[i, anc[i, m]] = lc[i, m]
-    # M^-1 e_c = L^-1 (L^-T e_c) into row c of A (M^-1 is symmetric)
-    for c in range(nj):
-        x = A[c]
-        for i in range(nj):
-            x[i] = 0.0
-        x[c] = 1.0
-        for i in range(c, -1, -1):  # L^-T, leaves up: x is zero below c until then
-            xi = x[i]
-            if xi != 0.0:
-                xi = xi / ld[i]
-                x[i] = xi
-                for m in range(depth[i]):
-                    x[anc[i, m]] -= lc[i, m] * xi
-        for i in range(nj):  # L^-1, root down
-            s = x[i]
-            for m in range(depth[i]):
-                s -= lc[i, m] * x[anc[i, m]]
-            x[i] = s / ld[i]
+    # X = L^-1 (lower triangular) row by row, each row an axpy over the rows of its
+    # ancestors (L's tree sparsity; X[k, j] = 0 for j > k), then M^-1 = X X^T (rows'
+    # dot products): contiguous inner loops
+    X = np.zeros((nj, nj))
+    for i in range(nj):
+        xi = X[i]
+        for m in range(depth[i]):
+            k = anc[i, m]
+            lik = lc[i, m]
+            xk = X[k]
+            for j in range(k + 1):
+                xi[j] -= lik * xk[j]
+        inv = 1.0 / ld[i]
+        for j in range(i):
+            xi[j] *= inv
+        xi[i] = inv
+    for i in range(nj):
+        xi = X[i]
+        for j in range(i + 1):
+            xj = X[j]
+            s = 0.0
+            for k in range(j + 1):
+                s += xi[k] * xj[k]
+            A[i, j] = s
+            A[j, i] = s
     # wg = G M^-1 (nc3, nj), S = wg G^T = R^T R (Cholesky), X = S^-1 wg
     wg = np.zeros((nc3, nj))
     for a in range(nc3):
@@ -846,24 +853,25 @@ def _constrained_inverse(fb, ib, hdr, q):
             for k in range(a):
                 s -= R[k, a] * R[k, b]
             R[a, b] = s / d
-    X = wg.copy()
+    Y = wg.copy()
     for j in range(nj):
         for a in range(nc3):  # R^-T
-            s = X[a, j]
+            s = Y[a, j]
             for k in range(a):
-                s -= R[k, a] * X[k, j]
-            X[a, j] = s / R[a, a]
+                s -= R[k, a] * Y[k, j]
+            Y[a, j] = s / R[a, a]
         for a in range(nc3 - 1, -1, -1):  # R^-1
-            s = X[a, j]
+            s = Y[a, j]
             for k in range(a + 1, nc3):
-                s -= R[a, k] * X[k, j]
-            X[a, j] = s / R[a, a]
-    for i in range(nj):
-        for j in range(nj):
-            s = A[i, j]
-            for a in range(nc3):
-                s -= wg[a, i] * X[a, j]
-            A[i, j] = s
+                s -= R[a, k] * Y[k, j]
+            Y[a, j] = s / R[a, a]
+    for a in range(nc3):  # A -= wg^T Y, row axpys
+        ya = Y[a]
+        for i in range(nj):
+            g = wg[a, i]
+            ai = A[i]
+            for j in range(nj):
+                ai[j] -= g * ya[j]
     return 0
 
 
