@@ -6,7 +6,7 @@ every record acquired from it (ideal, realistic, realistic with pressure
 phasing and offset, at each row spacing), every method through
 ``estimate`` on the record alone, the truth read only afterwards. Writes
 ``method_table.csv`` (one row per point, condition, spacing and method),
-``method_table.md`` and ``settings.toml``. About an hour on 2 cores.
+``method_table.md`` and ``settings.toml``. About 4 minutes on 2 cores (measured at 323489c).
 """
 
 from __future__ import annotations
