@@ -411,6 +411,11 @@ def full_plant(repeats: int = 3, log=print) -> dict:
       calls of the kernel's factorisation, timed alone), as shares of the run.
     - ``rhs``, ``jacobian``, ``signals``: one call at a mid-cycle state (per
       sample for the signals), kernel against Pinocchio's path (wall, CPU us).
+    - ``default, consecutive``: the default alone, ``repeats`` runs one after
+      another after one warm-up run, best of them: issue 12's measurement as a
+      study repeats it. The interleaved ``default`` row above runs after the other
+      configurations have evicted its data from the caches and is slower by the
+      refill (0.578 against 0.533 s seen, idle machine).
     """
     import numpy as np
     from threadpoolctl import threadpool_limits
@@ -448,6 +453,16 @@ def full_plant(repeats: int = 3, log=print) -> dict:
             f"(cpu-based {best['real_time_factor_cpu']:.4f}), nfev {best['nfev']}, njev "
             f"{best['njev']}, nlu {best['nlu']}, residual "
             f"{best['max_constraint_residual_m']:.2e} m, load {best['loadavg']}")
+    _run(plant, 1)  # warm-up after the other configurations
+    rs = [_run(plant, 1) for _ in range(repeats)]
+    best = min(rs, key=lambda r: r["wall_best_s"])
+    out["default, consecutive"] = best = dict(
+        best, walls=[r["wall_best_s"] for r in rs], cpus=[r["cpu_of_best_s"] for r in rs],
+        real_time_factor_cpu=T / min(r["cpu_of_best_s"] for r in rs))
+    log(f"full plant, default, consecutive runs: walls "
+        f"{', '.join(f'{w:.3f}' for w in best['walls'])} s, best {best['wall_best_s']:.3f} s "
+        f"(cpu {best['cpu_of_best_s']:.3f} s), real-time factor "
+        f"{best['real_time_factor']:.4f} (cpu-based {best['real_time_factor_cpu']:.4f})")
     out["speed-up of the compact signals and compiled projection (wall, cpu)"] = (
         out["previous signals and projection"]["wall_best_s"] / out["default"]["wall_best_s"],
         min(out["previous signals and projection"]["cpus"]) / min(out["default"]["cpus"]))

@@ -21,7 +21,9 @@ __all__ = ["compile_functions"]
 
 def compile_functions(functions: Iterable[Callable], *, overrides: dict[str, Any] | None = None,
                       inline: Iterable[str] = (),
-                      options: dict[str, Any] | None = None) -> dict[str, Any] | None:
+                      options: dict[str, Any] | None = None,
+                      function_options: dict[str, dict[str, Any]] | None = None
+                      ) -> dict[str, Any] | None:
     """Compile `functions` with numba so that they call each other compiled.
 
     Parameters
@@ -37,6 +39,11 @@ def compile_functions(functions: Iterable[Callable], *, overrides: dict[str, Any
     options : dict, optional
         More ``numba.njit`` options for every function (e.g. ``fastmath``,
         ``error_model``).
+    function_options : dict, optional
+        Per function name, options that replace those of `options` for that
+        function (e.g. ``fastmath`` without ``reassoc`` for a triangular solve,
+        whose short reductions of varying length numba vectorises into slower
+        code: radau_kernel's ``lu_solve``).
 
     Returns
     -------
@@ -56,13 +63,17 @@ def compile_functions(functions: Iterable[Callable], *, overrides: dict[str, Any
     if len(set(names)) != len(names):
         raise ValueError(f"function names must be unique, got {names}")
     inline = set(inline)
+    function_options = dict(function_options or {})
+    unknown = sorted(set(function_options) - set(names))
+    if unknown:
+        raise ValueError(f"function_options names functions not compiled here: {unknown}")
     compiled: dict[str, Any] = {}
     scopes = []
     for f in functions:
         scope = dict(f.__globals__)
         g = types.FunctionType(f.__code__, scope, f.__name__, f.__defaults__, f.__closure__)
         g.__module__, g.__qualname__, g.__doc__ = f.__module__, f.__qualname__, f.__doc__
-        opts = dict(options or {})
+        opts = {**(options or {}), **function_options.get(f.__name__, {})}
         if f.__name__ in inline:
             opts["inline"] = "always"
         compiled[f.__name__] = numba.njit(cache=True, nogil=True, **opts)(g)

@@ -638,6 +638,13 @@ _FUNCTIONS = (lu_factor, lu_solve, _solve_real, _solve_cplx, _factor, rhs_into, 
 _COMPILED: dict | None = None
 
 
+#: fast-math flags of :func:`lu_solve`: without "reassoc", numba vectorises its reductions of
+#: varying length (j < i) into code 2.5-3 times slower: 52 x 52 real / complex solve pair
+#: 11.8 / 22.8 us with the loop's flags against 4.6 / 7.2 us with these (same process,
+#: idle machine); a Newton iteration does one of each
+LU_SOLVE_FASTMATH = frozenset({"nsz", "arcp", "contract"})
+
+
 def kernels() -> dict | None:
     """This module's functions compiled by numba (calling the compiled ``full_rhs`` and
     ``full_jac``; ``cache=True``: compiled once per machine), by name; None when numba
@@ -648,11 +655,14 @@ def kernels() -> dict | None:
         if fk is None:
             return None
         # fast-math without the no-NaN / no-Inf assumptions (a non-finite stage stays
-        # detectable, as scipy's np.isfinite test needs), full_kernel's options
+        # detectable, as scipy's np.isfinite test needs), full_kernel's options; the
+        # triangular solves without "reassoc" (LU_SOLVE_FASTMATH)
         _COMPILED = _jit.compile_functions(
             _FUNCTIONS, overrides={"full_rhs": fk["full_rhs"], "full_jac": fk["full_jac"]},
             options={"fastmath": {"nsz", "arcp", "contract", "reassoc"},
-                     "error_model": "numpy"})
+                     "error_model": "numpy"},
+            function_options={"lu_solve": {"fastmath": set(LU_SOLVE_FASTMATH),
+                                           "error_model": "numpy"}})
     return _COMPILED
 
 

@@ -80,6 +80,10 @@ def test_lu_and_reduced_newton_solves_against_numpy(plant):
         k["lu_solve"](lu, piv, x)
         ref = np.linalg.solve(a, b)
         assert np.max(np.abs(x - ref)) <= 1e-12 * np.max(np.abs(ref))
+    # the triangular solves are compiled with their own fast-math flags (no "reassoc":
+    # radau_kernel.LU_SOLVE_FASTMATH), the rest of the loop with the loop's
+    assert set(k["lu_solve"].targetoptions["fastmath"]) == set(rkm.LU_SOLVE_FASTMATH)
+    assert "reassoc" in set(k["lu_factor"].targetoptions["fastmath"])
     ode = PlantODE(plant, Forcing(None, 0.0, 0.0, False))
     rk = rkm.RadauKernel(ode)
     q, v = plant.assemble(1.3, W)
@@ -419,3 +423,18 @@ def test_max_nfev_counts_the_refresh_after_a_projection(plant):
         assert status == rkm.STATUS_BUDGET, (cap, status)
         seen_proj = max(seen_proj, counts["nproj"])
     assert seen_proj >= 3  # the caps fall at and around refreshes
+
+
+def test_function_options_name_compiled_functions_only():
+    # a per-function option for a name that is not compiled is a typo: one line naming it
+    from crank_slider import _jit
+
+    def one(x):
+        return x + 1.0
+
+    msg = r"function_options names functions not compiled here: \['lu_solv'\]"
+    with pytest.raises(ValueError, match=msg):
+        _jit.compile_functions([one], function_options={"lu_solv": {"fastmath": True}})
+    k = _jit.compile_functions([one], options={"fastmath": True},
+                               function_options={"one": {"fastmath": {"contract"}}})
+    assert k["one"](1.0) == 2.0 and k["one"].targetoptions["fastmath"] == {"contract"}
