@@ -1011,6 +1011,15 @@ def _layout_check(nt, layout, what: str) -> None:
                                         f"unpacks kind {kind!r}, {ndim}-d")
 
 
+def _singular(info: int, nj: int) -> str:
+    """The message of a kernel's nonzero return: a zero pivot of the mass matrix's LTL
+    factorisation (1..nj) or the closures' Schur complement not positive definite
+    (nj + 1: dependent closure rows)."""
+    if info == nj + 1:
+        return "closure matrix singular: its Schur complement G M^-1 G^T is not positive definite"
+    return f"singular mass matrix (zero pivot at joint {info} of {nj})"
+
+
 class FullKernel:
     """One full lumped elastic plant packed for the compiled kernels (made once per plant:
     :func:`full_kernel`).
@@ -1097,6 +1106,9 @@ class FullKernel:
         self.i_piston = int(tr.ints[4])
         self._rhs = k["full_rhs"]
         self._jac = k["full_jac"]
+        # no kernel call yet: no q for which work.res would be the closure residual
+        # (project trusts work.res only at the q of the last call)
+        self.work.q[:] = np.nan
 
     def _set_views(self) -> list[np.ndarray]:
         """tree, work and the inverse-mass scratch as views of this kernel's buffers; returns
@@ -1137,7 +1149,7 @@ class FullKernel:
         info = self._rhs(self.fb, self.ib, self.hdr, cf.consts, cf.gas_tab, float(t),
                          np.ascontiguousarray(y, dtype=float), dy)
         if info != 0:
-            raise np.linalg.LinAlgError(f"singular mass or closure matrix (pivot {info})")
+            raise np.linalg.LinAlgError(_singular(info, self.nj))
         return dy
 
     def jac(self, y: np.ndarray) -> np.ndarray:
@@ -1145,7 +1157,7 @@ class FullKernel:
         j = np.empty((self.ny, self.ny))
         info = self._jac(self.fb, self.ib, self.hdr, np.ascontiguousarray(y, dtype=float), j)
         if info != 0:
-            raise np.linalg.LinAlgError(f"singular mass or closure matrix (pivot {info})")
+            raise np.linalg.LinAlgError(_singular(info, self.nj))
         return j
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
@@ -1160,7 +1172,7 @@ class FullKernel:
         info = self._k["full_inverse_mass"](self.fb, self.ib, self.hdr,
                                             np.ascontiguousarray(q, dtype=float), a)
         if info != 0:
-            raise np.linalg.LinAlgError(f"singular mass or closure matrix (pivot {info})")
+            raise np.linalg.LinAlgError(_singular(info, self.nj))
         return a
 
     def project(self, y: np.ndarray, tol: float) -> np.ndarray | None:
@@ -1181,10 +1193,13 @@ class FullKernel:
         if self.closure_error() <= tol:
             return None
         info = np.zeros(2)
+        err = self.closure_error()
         if self._k["full_project"](self.fb, self.ib, self.hdr, q, v, 1e-14, 50, info) != 0:
-            raise np.linalg.LinAlgError("singular closure Jacobian on the dependent joints")
+            raise np.linalg.LinAlgError(f"singular closure Jacobian on the dependent joints "
+                                        f"(closure error {err:.3g} m before the projection)")
         if not info[1] < 1e-11:
-            raise AssemblyError(f"closure residual {info[1]:.3g} m after 50 Newton steps")
+            raise AssemblyError(f"closure residual {info[1]:.3g} m after 50 Newton steps "
+                                f"(must fall below 1e-11 m; {err:.3g} m before)")
         return out
 
     def closure_residual(self, q: np.ndarray) -> float:

@@ -132,10 +132,13 @@ def method_table(*, params: EngineParameters | None = None, points=PAPER_POINTS,
 
 
 def _inertia_columns(res) -> dict:
-    """Which crank inertia an estimate used: fitted to the record
-    (``inertia_source = "record"``) or the engine file's, its value in kg m^2
-    (None for the methods that do not report it), and why a fit that was
-    tried was refused (``inertia_not_fitted``, "" otherwise)."""
+    """Which crank inertia an estimate's nominal model used: fitted to the
+    record (``inertia_source = "record"``) or the engine file's (times the
+    nominal factor), its value in kg m^2, and why a fit that was tried was
+    refused (``inertia_not_fitted``, "" otherwise). The methods without a
+    nominal model (raw, modal, lowpass, taraza) report "file" and None: they
+    run P-omega on the engine file as given, as every method's P-omega step
+    does."""
     d, st = res.diagnostics, res.settings.get("method_settings", {})
     return {"inertia_source": d.get("inertia_source", "file"),
             "inertia_kg_m2": st.get("nominal_crankshaft_inertia"),

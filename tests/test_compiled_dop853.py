@@ -302,6 +302,10 @@ def test_empty_span_is_a_one_point_success(rigid):
     atol = _atol(rigid, 1e-8, W)
     ref = solve_ivp(ode, (0.01, 0.01), y0, method="DOP853", rtol=1e-8, atol=atol)
     assert ref.status == 0
-    seg = CompiledDOP853().integrate(ode, (0.01, 0.01), y0, rtol=1e-8, atol=atol)
+    integ = CompiledDOP853()
+    seg = integ.integrate(ode, (0.01, 0.01), y0, rtol=1e-8, atol=atol)
+    # the compiled chunk start answered it, not the Python fallback (solve_ivp succeeds too)
+    info = integ.run_info(ode)
+    assert info["compiled"] and info["compiled_chunks"] == 1 and info["python_chunks"] == 0
     assert seg.status == 0 and seg.t_end == 0.01 and np.array_equal(seg.y_end, y0)
     assert np.array_equal(seg.sol(np.array([0.01]))[:, 0], y0)

@@ -328,8 +328,11 @@ def test_empty_span_is_a_one_point_success(plant):
     atol = _atol(plant, 1e-4, W)
     ref = solve_ivp(ode, (0.01, 0.01), y0, method="Radau", rtol=1e-4, atol=atol)
     assert ref.status == 0
-    seg = CompiledRadau(project_tol=3e-10).integrate(ode, (0.01, 0.01), y0, rtol=1e-4,
-                                                     atol=atol)
+    integ = CompiledRadau(project_tol=3e-10)
+    seg = integ.integrate(ode, (0.01, 0.01), y0, rtol=1e-4, atol=atol)
+    # the compiled chunk start answered it, not the Python fallback (solve_ivp succeeds too)
+    info = integ.run_info(ode)
+    assert info["compiled"] and info["compiled_chunks"] == 1 and info["python_chunks"] == 0
     assert seg.status == 0 and seg.success and seg.t_end == 0.01
     assert np.array_equal(seg.y_end, y0)
     assert np.array_equal(seg.sol(np.array([0.01]))[:, 0], y0)
