@@ -303,9 +303,11 @@ def test_compact_signals_equal_the_dense_path(plant, load):
     # pass, compact LTL factor, stations' rows jz) against the previous path
     # (signals_at on the dense factor and the per-body Jacobians) at deflected,
     # off-closure states with random rates (seeded): the same equations solved by
-    # two factorisations of M (condition ~1e9), so within 1e-9 of max(1, the
-    # signal's size) (the accelerations' rounding times the condition number;
-    # the test against Pinocchio above allows the same)
+    # two factorisations of M (condition ~1e9). Both are backward stable, so
+    # their forward difference is bounded by rounding times the condition (~2e-7)
+    # in the worst case; measured 2.1e-11 of max(1, the signal's size) (y2_ddot;
+    # theta_ddot 6.5e-13, the rest below 3e-14): the bound 1e-9 keeps a 50-fold
+    # margin for other states and platforms, as the test against Pinocchio above
     from crank_slider.reduced_kernel import _compiled_forcing
 
     kern = full_kernel(plant).copy()
@@ -342,9 +344,10 @@ def test_compiled_projection_against_project_position(plant):
     # residual and Jacobian, numpy solves) from deflected off-closure states: the
     # same Newton iteration to 1e-14 m, so positions within 1e-12 rad / m (a few
     # Newton rounding steps of the 1e-14 m residual through a Jacobian of order
-    # 0.1 m), velocities within 1e-9 of max |v| (one solve with the dependent
-    # block, condition ~1e3); the result on the closures to 1e-13 m, works kept;
-    # None where the residual is within the tolerance
+    # 0.1 m; measured 5.5e-17), velocities within 1e-12 of max |v| (one solve with
+    # the dependent block, condition ~1e3, times a few eps; measured 1.9e-16); the
+    # result on the closures to 1e-13 m, works kept; None where the residual is
+    # within the tolerance
     kern = full_kernel(plant).copy()
     nj = plant.nq
     for theta, seed in ((0.4, 41), (2.5, 42), (4.4, 43)):
@@ -356,7 +359,7 @@ def test_compiled_projection_against_project_position(plant):
         q_ref = plant.project_position(q)
         v_ref = plant.project_velocity(q_ref, v)
         assert np.max(np.abs(out[:nj] - q_ref)) <= 1e-12
-        assert np.max(np.abs(out[nj:2 * nj] - v_ref)) <= 1e-9 * np.max(np.abs(v_ref))
+        assert np.max(np.abs(out[nj:2 * nj] - v_ref)) <= 1e-12 * np.max(np.abs(v_ref))
         assert np.max(np.abs(plant.closure_residual(out[:nj]))) <= 1e-13
         assert np.array_equal(out[2 * nj:], np.arange(9.0))
         assert kern.project(y, 2 * res0) is None
