@@ -617,6 +617,15 @@ def _inertia_regression(t, th, phi, p_gas, t_load, tab, i_start, band, rows_per_
     return new, stat, res_rms, i_lo, i_hi
 
 
+def _inertia_uncertainty(stat: float, i_lo: float, i_hi: float) -> tuple[float, float]:
+    """(half-band spread, standard uncertainty) of an inertia fit, kg m^2: half the
+    difference of the two half-band fits, and its root sum of squares with the
+    regression's standard error ``stat`` (what :func:`fit_inertia` reports as
+    ``band_spread`` and ``stderr``)."""
+    spread = 0.5 * abs(i_lo - i_hi)
+    return spread, math.hypot(stat, spread)
+
+
 def fit_inertia(record, params: EngineParameters, *, load: float | None = None,
                 angle: Literal["auto", "modal", "y2", "y1"] = "auto",
                 band_orders: tuple[float, float] = DEFAULT_BAND,
@@ -687,8 +696,8 @@ def fit_inertia(record, params: EngineParameters, *, load: float | None = None,
         if angle != "modal" or change < tol:
             break
         current = with_crankshaft_inertia(base, inertia)
-    spread = 0.5 * abs(i_lo - i_hi)
-    return {"crankshaft_inertia": inertia, "stderr": math.hypot(stat, spread),
+    spread, stderr = _inertia_uncertainty(stat, i_lo, i_hi)
+    return {"crankshaft_inertia": inertia, "stderr": stderr,
             "statistical": stat, "band_spread": spread,
             "sub_bands": {"orders": [[lo, mid], [mid, hi]], "inertia_kg_m2": [i_lo, i_hi]},
             "angle": angle, "iterations": len(history), "history_kg_m2": history,

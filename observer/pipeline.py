@@ -341,7 +341,13 @@ def _inertia_from_record(ctx: _Context) -> tuple[float | None, dict]:
     band-pass in second-order sections, :func:`observer.calibrate._band_pass`;
     before, its unstable (b, a) form gave -0.10 at 0.1 deg).
     """
-    from .calibrate import DEFAULT_BAND, CalibrationError, _band_layout, _inertia_regression
+    from .calibrate import (
+        DEFAULT_BAND,
+        CalibrationError,
+        _band_layout,
+        _inertia_regression,
+        _inertia_uncertainty,
+    )
 
     nom = ctx.nominal
     try:
@@ -354,8 +360,7 @@ def _inertia_from_record(ctx: _Context) -> tuple[float | None, dict]:
             (lo, hi), rpc, trim)
     except CalibrationError as exc:
         return None, {"inertia_source": "file", "inertia_not_fitted": str(exc)}
-    spread = 0.5 * abs(i_lo - i_hi)
-    stderr = math.hypot(se, spread)
+    _, stderr = _inertia_uncertainty(se, i_lo, i_hi)
     lo_f, hi_f = INERTIA_FIT_RANGE
     reason = None
     if not (math.isfinite(fit) and lo_f * i0 <= fit <= hi_f * i0):
