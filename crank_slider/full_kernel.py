@@ -1190,10 +1190,10 @@ class FullKernel:
         q, v = out[:nj], out[nj:2 * nj]
         if not np.array_equal(self.work.q, q):  # else the last kernel call's residual
             self.closure_residual(q)
-        if self.closure_error() <= tol:
+        err = self.closure_error()
+        if err <= tol:
             return None
         info = np.zeros(2)
-        err = self.closure_error()
         if self._k["full_project"](self.fb, self.ib, self.hdr, q, v, 1e-14, 50, info) != 0:
             raise np.linalg.LinAlgError(f"singular closure Jacobian on the dependent joints "
                                         f"(closure error {err:.3g} m before the projection)")

@@ -428,7 +428,6 @@ class _ChunkStart:
     t_a: float
     t_b: float
     y0: np.ndarray
-    n: int
     first: float | None
     evs: _StepEvents
 
@@ -510,7 +509,7 @@ class _CompiledKernelCache:
         if last is not None and last[0] is ode and abs(last[1] - t_a) <= 1e-12 * max(1.0,
                                                                                     abs(t_a)):
             first = min(last[2], t_b - t_a)
-        return None, _ChunkStart(rk, t_a, t_b, y0, n, first, _StepEvents(events, t_a, y0, rk))
+        return None, _ChunkStart(rk, t_a, t_b, y0, first, _StepEvents(events, t_a, y0, rk))
 
     def _carry(self, ode, ts: np.ndarray) -> None:
         """Remember a finished chunk's last step for the next chunk, as SolveIvp does: the
@@ -974,7 +973,8 @@ class CompiledDOP853(_CompiledKernelCache):
         done, c = self._chunk_start(ode, t_span, y0, rtol, atol, events)
         if done is not None:
             return done
-        rk, t_a, t_b, y0, n, first, evs = c.rk, c.t_a, c.t_b, c.y0, c.n, c.first, c.evs
+        rk, t_a, t_b, y0, first, evs = c.rk, c.t_a, c.t_b, c.y0, c.first, c.evs
+        n = y0.size
         on_batch = None
         if evs.events:
             def on_batch(ts_b, yold_b, fd_b, y_b, paused):
@@ -1136,7 +1136,8 @@ class CompiledRadau(_CompiledKernelCache):
         done, c = self._chunk_start(ode, t_span, y0, rtol, atol, events)
         if done is not None:
             return done
-        rk, t_a, t_b, y0, n, first, evs = c.rk, c.t_a, c.t_b, c.y0, c.n, c.first, c.evs
+        rk, t_a, t_b, y0, first, evs = c.rk, c.t_a, c.t_b, c.y0, c.first, c.evs
+        n = y0.size
         deadline = ode._deadline
         over = []
 
