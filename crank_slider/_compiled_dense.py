@@ -27,8 +27,10 @@ class _CompiledDense:
         Each step's start state.
     coef : ndarray
         Each step's dense-output coefficients, the scheme's layout (Radau's ``Q``
-        (m, n, 3), DOP853's ``F`` (m, 7, n)); also readable as ``qd`` and ``fd``,
-        the names the two classes this one replaces gave them.
+        (m, n, 3), DOP853's ``F`` (m, 7, n)); also readable and settable as ``qd``
+        and ``fd``, the names the two classes this one replaces gave them (their
+        constructors, :class:`RadauDense` and :class:`Dop853Dense`, take the
+        coefficients under those names).
     kernel : callable
         ``kernel(ts, yold, coef, tt, out)``: the scheme's compiled ``dense_eval``.
     """
@@ -44,10 +46,18 @@ class _CompiledDense:
         """The coefficients under RadauDense's name."""
         return self.coef
 
+    @qd.setter
+    def qd(self, value) -> None:
+        self.coef = np.ascontiguousarray(value, dtype=float)
+
     @property
     def fd(self) -> np.ndarray:
         """The coefficients under Dop853Dense's name."""
         return self.coef
+
+    @fd.setter
+    def fd(self, value) -> None:
+        self.coef = np.ascontiguousarray(value, dtype=float)
 
     @property
     def t_min(self) -> float:
@@ -58,7 +68,7 @@ class _CompiledDense:
         return float(self.ts[-1])
 
     def step(self, i: int) -> _CompiledDense:
-        """The interpolant of step i alone (scipy's per-step dense output)."""
+        """The interpolant of step i alone (scipy's per-step dense output), of this class."""
         return type(self)(self.ts[i:i + 2], self.yold[i:i + 1], self.coef[i:i + 1],
                           self._kernel)
 
@@ -68,3 +78,21 @@ class _CompiledDense:
         out = self._kernel(self.ts, self.yold, self.coef, tt,
                            np.empty((self.yold.shape[1], tt.size)))
         return out[:, 0] if a.ndim == 0 else out
+
+
+class RadauDense(_CompiledDense):
+    """The dense output of Radau steps (:mod:`crank_slider.radau_kernel`): a
+    :class:`_CompiledDense` constructed as before it, ``RadauDense(ts, yold, qd,
+    kernel)`` (``qd`` Radau's ``Q``, (m, n, 3))."""
+
+    def __init__(self, ts, yold, qd, kernel) -> None:
+        super().__init__(ts, yold, qd, kernel)
+
+
+class Dop853Dense(_CompiledDense):
+    """The dense output of DOP853 steps (:mod:`crank_slider.dop853_kernel`): a
+    :class:`_CompiledDense` constructed as before it, ``Dop853Dense(ts, yold, fd,
+    kernel)`` (``fd`` DOP853's ``F``, (m, 7, n))."""
+
+    def __init__(self, ts, yold, fd, kernel) -> None:
+        super().__init__(ts, yold, fd, kernel)

@@ -31,7 +31,7 @@ from scipy.integrate._ivp import dop853_coefficients as _dc
 
 from . import _jit
 from . import force_kernels as fk
-from ._compiled_dense import _CompiledDense
+from ._compiled_dense import Dop853Dense
 from .reduced_kernel import N_WORKS, reduced_rhs
 from .reduced_kernel import kernels as _reduced_kernels
 from .tree_kernel import export_tree, new_work
@@ -528,11 +528,6 @@ class RigidKernel:
             raise np.linalg.LinAlgError(f"singular KKT matrix at sample {bad - 1}")
         return {name: out[:, j].copy() for j, name in enumerate(RIGID_SIGNAL_NAMES)}
 
-    def dense(self, ts: np.ndarray, yold: np.ndarray, fd: np.ndarray) -> _CompiledDense:
+    def dense(self, ts: np.ndarray, yold: np.ndarray, fd: np.ndarray) -> Dop853Dense:
         """The dense output of a run's steps (as scipy's ``OdeSolution``)."""
-        return _CompiledDense(ts, yold, fd, self._k["dense_eval"])
-
-
-#: the dense output of DOP853 steps: the class both compiled loops return (its coefficients
-#: also as ``.fd``); the name stays for callers that imported it
-Dop853Dense = _CompiledDense
+        return Dop853Dense(ts, yold, fd, self._k["dense_eval"])

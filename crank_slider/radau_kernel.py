@@ -57,7 +57,7 @@ import numpy as np
 from scipy.integrate._ivp import radau as _sr
 
 from . import _jit
-from ._compiled_dense import _CompiledDense
+from ._compiled_dense import RadauDense
 from .full_kernel import _N_TREE, _WORK_LAYOUT, full_jac, full_rhs
 from .full_kernel import kernels as _full_kernels
 
@@ -829,11 +829,6 @@ class RadauKernel:
                   "steps": int(st[S_NSTEP]), "rejected": int(st[S_NREJ]), "nproj": nproj}
         return int(status), ts, yold, qd, y, counts
 
-    def dense(self, ts: np.ndarray, yold: np.ndarray, qd: np.ndarray) -> _CompiledDense:
+    def dense(self, ts: np.ndarray, yold: np.ndarray, qd: np.ndarray) -> RadauDense:
         """The dense output of a run's steps (as scipy's ``OdeSolution``)."""
-        return _CompiledDense(ts, yold, qd, self._k["dense_eval"])
-
-
-#: the dense output of Radau steps: the class both compiled loops return (its coefficients
-#: also as ``.qd``); the name stays for callers that imported it
-RadauDense = _CompiledDense
+        return RadauDense(ts, yold, qd, self._k["dense_eval"])

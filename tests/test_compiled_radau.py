@@ -339,20 +339,40 @@ def test_empty_span_is_a_one_point_success(plant):
 
 
 def test_dense_output_is_one_class_for_both_loops():
-    # RadauDense and Dop853Dense are the one _CompiledDense (the names kept for
-    # callers that imported them); its coefficients under both old names
+    # RadauDense and Dop853Dense are the one _CompiledDense evaluation under the
+    # constructors callers used before it (coefficients as qd= / fd=), and their
+    # coefficients stay readable and settable under both old names
     from crank_slider import dop853_kernel as dkm
     from crank_slider._compiled_dense import _CompiledDense
 
-    assert rkm.RadauDense is dkm.Dop853Dense is _CompiledDense
+    assert issubclass(rkm.RadauDense, _CompiledDense)
+    assert issubclass(dkm.Dop853Dense, _CompiledDense)
     k = rkm.kernels()
     # one Radau step of y' = 1 from y = 0 over [0, 2]: Q = (h, 0, 0) per entry (the
     # cubic y_old + Q (x, x^2, x^3), x = t / h) gives y(t) = t exactly
-    d = _CompiledDense(np.array([0.0, 2.0]), np.zeros((1, 2)),
-                       np.array([[[2.0, 0.0, 0.0], [2.0, 0.0, 0.0]]]), k["dense_eval"])
+    q = np.array([[[2.0, 0.0, 0.0], [2.0, 0.0, 0.0]]])
+    d = _CompiledDense(np.array([0.0, 2.0]), np.zeros((1, 2)), q, k["dense_eval"])
     assert d.qd is d.fd is d.coef
     assert np.array_equal(d(np.array([0.5, 1.5])), np.array([[0.5, 1.5], [0.5, 1.5]]))
     assert d(1.0).shape == (2,) and d.step(0).t_max == 2.0
+    # the old keyword constructor and attribute assignment: the same values
+    r = rkm.RadauDense(ts=np.array([0.0, 2.0]), yold=np.zeros((1, 2)), qd=q,
+                       kernel=k["dense_eval"])
+    assert np.array_equal(r(np.array([0.5, 1.5])), d(np.array([0.5, 1.5])))
+    assert type(r.step(0)) is rkm.RadauDense
+    r.qd = 2.0 * q  # doubled slope: y(t) = 2 t
+    assert np.array_equal(r(np.array([0.5])), np.array([[1.0], [1.0]]))
+    kd = dkm.kernels()
+    # one DOP853 step's interpolant with only its first coefficient set (F[0] =
+    # y_new - y_old = 2 over [0, 2]): y_old + F[0] x, x = t / h, gives y(t) = t exactly
+    f = np.zeros((1, 7, 2))
+    f[0, 0] = 2.0
+    g = dkm.Dop853Dense(ts=np.array([0.0, 2.0]), yold=np.zeros((1, 2)), fd=f,
+                        kernel=kd["dense_eval"])
+    assert np.allclose(g(np.array([0.3, 1.7])), np.array([[0.3, 1.7], [0.3, 1.7]]),
+                       rtol=0, atol=1e-15)
+    g.fd = np.zeros_like(f)
+    assert np.array_equal(g(np.array([0.3])), np.zeros((2, 1)))
 
 
 def test_projection_refreshes_the_event_values(plant):
