@@ -27,6 +27,7 @@ reverses (``min_speed_fraction``) or the right-hand-side / wall-clock budget
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 import time
@@ -257,6 +258,24 @@ def _blas_controller() -> ThreadpoolController:
     return _BLAS
 
 
+def _one_blas_thread(fn):
+    """``fn`` (a public entry: :func:`simulate`, :func:`evaluate_signals`) run under one
+    BLAS thread, held for the whole call. The plant's dense algebra is small (52 x 52 at
+    most): the start's, the integration loop's, the output signals' (the force kernel's
+    small dot products). A second OpenBLAS thread doubled the signals' cost on 2 loaded
+    cores and, taken by the start's algebra, spun ~60 ms into the loop (a second core's
+    CPU, 0.13 s of a 0.72 s cycle); one limit for the call replaces the three the
+    phases took each. The limit is process-wide (threadpoolctl): threaded callers share
+    it."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        with _blas_controller().limit(limits=1, user_api="blas"):
+            return fn(*args, **kwargs)
+
+    return wrapper
+
+
 def _resolve_gas(plant: CrankSlider, gas):
     from .gas import GasModel, WiebeDieselPressure
 
@@ -298,6 +317,7 @@ def _auto_budget(span_deg: float) -> tuple[int, float]:
     return int(20_000 + 2_000 * span_deg), 60.0 + 0.25 * span_deg
 
 
+@_one_blas_thread
 def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float = 0.0,
              theta_dot0: float, gas="default", load: LoadSpec = 0.0, friction: bool = True,
              t_eval: np.ndarray | None = None, output_step_deg: float = 1.0,
@@ -485,17 +505,13 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
     forcing = Forcing(gas_model, pcc, load_fn if load_fn is not None else load_desc, friction)
     ode = PlantODE(plant, forcing, max_nfev=max_nfev, max_wall_time=max_wall_time)
     start_info = None
-    # one BLAS thread for the start's dense algebra too, as for the integration loop: a
-    # multithreaded call here left an OpenBLAS worker spinning ~60 ms into the loop (a
-    # second core's CPU, 0.13 s of a 0.72 s cycle on 2 loaded cores)
-    with _blas_controller().limit(limits=1, user_api="blas"):
-        if state0 is None:
-            q, v = plant.initial_state(theta0, theta_dot0)
-            q, v, start_info = initial_deflection(ode, t0, q, v, start=start,
-                                                  static_above_hz=static_above_hz)
-        else:
-            q = plant.project_position(np.asarray(state0[0], dtype=float))
-            v = plant.project_velocity(q, np.asarray(state0[1], dtype=float))
+    if state0 is None:
+        q, v = plant.initial_state(theta0, theta_dot0)
+        q, v, start_info = initial_deflection(ode, t0, q, v, start=start,
+                                              static_above_hz=static_above_hz)
+    else:
+        q = plant.project_position(np.asarray(state0[0], dtype=float))
+        v = plant.project_velocity(q, np.asarray(state0[1], dtype=float))
     y0 = np.concatenate([q, v, np.zeros(nw)])
     if atol is None:
         atol = rtol * 1e-3
@@ -558,79 +574,78 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
     theta_start = ode.crank_angle(y0)
     taken = np.zeros(t_eval.size, dtype=bool)
     try:
-        with _blas_controller().limit(limits=1, user_api="blas"):
-            for k, (t_a, t_b) in enumerate(zip(bounds[:-1], bounds[1:], strict=True)):
-                last = k == len(bounds) - 2
-                chunk_events = [_with_terminal(ev, remaining[i])
-                                for i, ev in enumerate(user_events)] + guard_events
-                try:
-                    seg = integrator.integrate(ode, (t_a, t_b), y, rtol=rtol, atol=atol_vec,
-                                               events=chunk_events)
-                except BudgetExceeded as exc:
-                    status = STATUS_BUDGET
-                    th = math.degrees(ode.crank_angle(y))
-                    message = (f"stopped: {exc}; the last chunk started at t = {t_a:.6g} s, "
-                               f"theta = {th:.2f} deg, theta_dot = {ode.crank_speed(y):.6g} "
-                               "rad/s (pass max_nfev / max_wall_time to change the budget)")
-                    break
-                stats["njev"] += seg.njev
-                stats["nlu"] += seg.nlu
-                stats["nproj"] += getattr(seg, "nproj", 0)
-                stats["chunks"] += 1
-                if not seg.success:
-                    status = STATUS_SOLVER_FAILED
-                    message = f"solver failed at t = {t_a:.6g} s: {seg.message}"
-                    break
-                for i in range(len(user_events)):
-                    for te, ye in zip(seg.t_events[i], seg.y_events[i], strict=True):
-                        if t_events[i] and te <= t_events[i][-1]:
-                            continue  # a zero on a chunk boundary, seen twice
-                        t_events[i].append(float(te))
-                        y_events[i].append(np.array(ye))
-                        if remaining[i] > 0:
-                            remaining[i] -= 1
-                t_stop = seg.t_end
-                stopped = seg.status == 1
-                # the samples this chunk serves: (t_a, t_stop], the first chunk
-                # from t_a itself, the last one everything left
-                sel = ~taken & (t_eval <= t_stop if (stopped or not last) else True)
-                if stopped:
-                    sel &= t_eval < t_stop
-                t_out_chunk = t_eval[sel]
-                taken |= sel
-                if t_out_chunk.size:
-                    ts.append(t_out_chunk)
-                    ys.append(seg.sol(np.clip(t_out_chunk, t_a, t_stop)).T)
-                if stopped:
-                    ts.append(np.array([t_stop]))
-                    ys.append(seg.y_end[None, :])
-                    speed = ode.crank_speed(seg.y_end)
-                    state = (f"t = {t_stop:.6g} s, theta = "
-                             f"{math.degrees(ode.crank_angle(seg.y_end)):.2f} deg, theta_dot = "
-                             f"{speed:.6g} rad/s")
-                    if guard_events and seg.t_events[-1].size:
-                        status = STATUS_STALLED
-                        # the guard's event sits on the threshold to the event
-                        # locator's tolerance: with a threshold of 0 (the speed
-                        # through zero) it is a reversal even where the located
-                        # speed is +1e-15 rad/s
-                        what = ("reversed" if sign * speed <= 0 or min_speed_fraction == 0
-                                else "stalled")
-                        message = (f"crank {what} at {state}: below {min_speed_fraction:g} of "
-                                   f"the initial speed {theta_dot0:g} rad/s "
-                                   "(min_speed_fraction)")
-                    else:
-                        status = STATUS_EVENT
-                        message = f"a termination event occurred at {state}"
-                    if bar is not None:
-                        bar.update(_deg_advance(ode, theta_start, seg.y_end, bar))
-                    break
-                y = seg.y_end.copy()
-                qq = plant.project_position(y[:nq])
-                y[:nq] = qq
-                y[nq:nq + nv] = plant.project_velocity(qq, y[nq:nq + nv])
+        for k, (t_a, t_b) in enumerate(zip(bounds[:-1], bounds[1:], strict=True)):
+            last = k == len(bounds) - 2
+            chunk_events = [_with_terminal(ev, remaining[i])
+                            for i, ev in enumerate(user_events)] + guard_events
+            try:
+                seg = integrator.integrate(ode, (t_a, t_b), y, rtol=rtol, atol=atol_vec,
+                                           events=chunk_events)
+            except BudgetExceeded as exc:
+                status = STATUS_BUDGET
+                th = math.degrees(ode.crank_angle(y))
+                message = (f"stopped: {exc}; the last chunk started at t = {t_a:.6g} s, "
+                           f"theta = {th:.2f} deg, theta_dot = {ode.crank_speed(y):.6g} "
+                           "rad/s (pass max_nfev / max_wall_time to change the budget)")
+                break
+            stats["njev"] += seg.njev
+            stats["nlu"] += seg.nlu
+            stats["nproj"] += getattr(seg, "nproj", 0)
+            stats["chunks"] += 1
+            if not seg.success:
+                status = STATUS_SOLVER_FAILED
+                message = f"solver failed at t = {t_a:.6g} s: {seg.message}"
+                break
+            for i in range(len(user_events)):
+                for te, ye in zip(seg.t_events[i], seg.y_events[i], strict=True):
+                    if t_events[i] and te <= t_events[i][-1]:
+                        continue  # a zero on a chunk boundary, seen twice
+                    t_events[i].append(float(te))
+                    y_events[i].append(np.array(ye))
+                    if remaining[i] > 0:
+                        remaining[i] -= 1
+            t_stop = seg.t_end
+            stopped = seg.status == 1
+            # the samples this chunk serves: (t_a, t_stop], the first chunk
+            # from t_a itself, the last one everything left
+            sel = ~taken & (t_eval <= t_stop if (stopped or not last) else True)
+            if stopped:
+                sel &= t_eval < t_stop
+            t_out_chunk = t_eval[sel]
+            taken |= sel
+            if t_out_chunk.size:
+                ts.append(t_out_chunk)
+                ys.append(seg.sol(np.clip(t_out_chunk, t_a, t_stop)).T)
+            if stopped:
+                ts.append(np.array([t_stop]))
+                ys.append(seg.y_end[None, :])
+                speed = ode.crank_speed(seg.y_end)
+                state = (f"t = {t_stop:.6g} s, theta = "
+                         f"{math.degrees(ode.crank_angle(seg.y_end)):.2f} deg, theta_dot = "
+                         f"{speed:.6g} rad/s")
+                if guard_events and seg.t_events[-1].size:
+                    status = STATUS_STALLED
+                    # the guard's event sits on the threshold to the event
+                    # locator's tolerance: with a threshold of 0 (the speed
+                    # through zero) it is a reversal even where the located
+                    # speed is +1e-15 rad/s
+                    what = ("reversed" if sign * speed <= 0 or min_speed_fraction == 0
+                            else "stalled")
+                    message = (f"crank {what} at {state}: below {min_speed_fraction:g} of "
+                               f"the initial speed {theta_dot0:g} rad/s "
+                               "(min_speed_fraction)")
+                else:
+                    status = STATUS_EVENT
+                    message = f"a termination event occurred at {state}"
                 if bar is not None:
-                    bar.update(_deg_advance(ode, theta_start, y, bar))
+                    bar.update(_deg_advance(ode, theta_start, seg.y_end, bar))
+                break
+            y = seg.y_end.copy()
+            qq = plant.project_position(y[:nq])
+            y[:nq] = qq
+            y[nq:nq + nv] = plant.project_velocity(qq, y[nq:nq + nv])
+            if bar is not None:
+                bar.update(_deg_advance(ode, theta_start, y, bar))
     except KeyboardInterrupt:
         status = STATUS_INTERRUPTED
         message = "interrupted (results up to there kept)"
@@ -773,6 +788,7 @@ def _forces(plant, t, q, v, gas_model, pcc, load_fn, load_const, friction):
     return p_gas, t_load, tau, parts, fric
 
 
+@_one_blas_thread
 def evaluate_signals(plant: CrankSlider, t: np.ndarray, q: np.ndarray, v: np.ndarray, *,
                      gas="default", load: LoadSpec = 0.0, friction: bool = True) -> dict:
     """Every named signal of :class:`SimulationResult` at given states.
@@ -934,7 +950,4 @@ def _full_kernel_signals(plant, forcing, compiled, t, qs, vs) -> dict | None:
         cf = compiled if compiled is not None else _compiled_forcing(plant, forcing)
     except (FullKernelUnavailable, fk.ForcingNotCompilable):
         return None
-    # one BLAS thread, as in the integration loop: the force kernel's small dot products
-    # go through OpenBLAS, whose second thread doubled their cost on 2 loaded cores
-    with _blas_controller().limit(limits=1, user_api="blas"):
-        return kern.signals(cf, t, qs, vs)
+    return kern.signals(cf, t, qs, vs)

@@ -379,3 +379,36 @@ def test_station_kinematics_against_frame_jacobians(elastic_plant):
         ref = Pn.frame_jacobian(plant.model, plant.data, q, fid)[5]
         assert np.max(np.abs(kin.jz[k] - ref)) < 1e-12 * np.max(np.abs(ref))
         assert kin.angles[k] == pytest.approx(ang[name], abs=1e-12)
+
+
+def _blas_threads() -> list[int]:
+    from threadpoolctl import threadpool_info
+
+    return [d["num_threads"] for d in threadpool_info() if d["user_api"] == "blas"]
+
+
+def test_one_blas_thread_for_the_whole_call_and_restored_after(rigid):
+    # simulate and evaluate_signals hold one BLAS thread for the whole call (the
+    # start, the loop and the signals: a user load function is called in each) and
+    # give the caller's setting back afterwards; the caller asks for 2 threads here
+    # so that a missing limit shows as 2 inside
+    from threadpoolctl import threadpool_limits
+
+    from crank_slider.simulate import evaluate_signals
+
+    seen = []
+
+    def load(t):
+        seen.append(max(_blas_threads()))
+        return 0.0
+
+    with threadpool_limits(limits=2, user_api="blas"):
+        before = _blas_threads()
+        assert before and max(before) == 2  # the machine's BLAS can run 2 threads
+        r = simulate(rigid, (0.0, math.radians(60.0) / W), theta_dot0=W, load=load)
+        assert r.success
+        n_run = len(seen)
+        evaluate_signals(rigid, r.t, r.q, r.v, load=load)
+        assert _blas_threads() == before
+    assert n_run > 60 and len(seen) > n_run  # called in the loop and by the signals
+    assert set(seen) == {1}
