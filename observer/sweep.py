@@ -143,6 +143,7 @@ from typing import Any
 from crank_slider.errors import ParameterError
 
 __all__ = ["SpecError", "SweepSpec", "SweepTask", "PointSpec", "ConditionSpec", "StudyDesign",
+           "INERTIA_COLUMNS", "NOT_RECORDED",
            "COLUMNS", "SETTING_COLUMNS", "STUDY_KEYS", "load_spec", "parse_spec", "expand",
            "task_key", "run_task", "noop_task", "run_sweep", "collect", "make_client",
            "condition_name", "TASKS_DIR", "LOG_ENV"]
@@ -162,9 +163,17 @@ SETTING_COLUMNS = ("rows", "row_deg", "lines", "quadrature", "clock_hz", "gradua
                    "load_ripple_order")
 #: Columns of the sweep table, in order: the point's fields, the condition's name and
 #: settings, seed, nominal factor, description error, method, then the results.
+#: The crank inertia an estimate's nominal model used (observer.studies' method table has
+#: the same three): ``inertia_source`` "record" (fitted to the record) or "file" (the
+#: engine file's; the methods without a nominal model too), ``inertia_kg_m2`` (NaN for
+#: those), ``inertia_not_fitted`` the reason a fit was refused ("" otherwise). A row
+#: without an estimate (a failed method or plant run) has "" / NaN / ""; a row stored
+#: before these columns existed reads as :data:`NOT_RECORDED` / NaN / "".
+INERTIA_COLUMNS = ("inertia_source", "inertia_kg_m2", "inertia_not_fitted")
+NOT_RECORDED = "not recorded"
 COLUMNS = ("point", "rpm", "load", "cycles", "plant", "condition", *SETTING_COLUMNS, "seed",
            "nominal_factor", "description_error", "method", "eps_fe", "eps_fc", "fmep",
-           "fmep_T_fa", "wall_s", "diverged", "error", "task")
+           "fmep_T_fa", "wall_s", "diverged", *INERTIA_COLUMNS, "error", "task")
 #: Keys a study may vary: the point, the description error, and sensor settings
 STUDY_KEYS = ("point", "description_error", *SETTING_COLUMNS)
 
@@ -707,7 +716,8 @@ def _compute(task: SweepTask, key: str) -> list[dict[str, Any]]:
                 {**base, **_setting_values(c), "condition": c.name, "seed": seed,
                  "nominal_factor": nf, "description_error": e, "method": m,
                  "eps_fe": math.nan, "eps_fc": math.nan, "fmep": math.nan,
-                 "fmep_T_fa": math.nan, "wall_s": math.nan, "diverged": False, "error": err}
+                 "fmep_T_fa": math.nan, "wall_s": math.nan, "diverged": False, "error": err,
+                 **_NO_ESTIMATE}
                 for c, e in task.case_list() for seed in task.seeds
                 for nf in task.nominal_factors for m in task.methods)]
     rows = []
@@ -745,15 +755,29 @@ def _compute(task: SweepTask, key: str) -> list[dict[str, Any]]:
                                       "fmep": float(res.fmep_mean),
                                       "fmep_T_fa": float(np.mean(c["fmep_T_fa"])),
                                       "wall_s": time.perf_counter() - t0,
-                                      "diverged": bool(res.diagnostics["diverged"])}
+                                      "diverged": bool(res.diagnostics["diverged"]),
+                                      **_inertia_of(res)}
                     eps_fc = results["raw"].get("eps_fe", math.nan)
                     for m in task.methods:
                         r = {"eps_fe": math.nan, "fmep": math.nan, "fmep_T_fa": math.nan,
-                             "diverged": False, "error": "", **results[m]}
+                             "diverged": False, "error": "", **_NO_ESTIMATE, **results[m]}
                         rows.append({**base, **settings, "condition": cond.name, "seed": seed,
                                      "nominal_factor": nf, "description_error": e, "method": m,
                                      "eps_fc": eps_fc, **r})
     return [{c: row[c] for c in COLUMNS} for row in rows]
+
+
+_NO_ESTIMATE = {"inertia_source": "", "inertia_kg_m2": math.nan, "inertia_not_fitted": ""}
+
+
+def _inertia_of(res) -> dict[str, Any]:
+    """:data:`INERTIA_COLUMNS` of an estimate (the method table's definition)."""
+    from .studies import _inertia_columns
+
+    out = _inertia_columns(res)
+    if out["inertia_kg_m2"] is None:
+        out["inertia_kg_m2"] = math.nan
+    return out
 
 
 def _setting_values(cond: ConditionSpec) -> dict[str, Any]:
@@ -820,9 +844,12 @@ def collect(out: str | os.PathLike[str], tasks: list[SweepTask]):
     import pandas as pd
 
     rows = []
+    old = {"inertia_source": NOT_RECORDED, "inertia_kg_m2": math.nan, "inertia_not_fitted": ""}
     for t in tasks:
         doc = json.loads((Path(out) / TASKS_DIR / f"{task_key(t)}.json").read_text("utf-8"))
-        rows.extend(doc["rows"])
+        # rows stored before the inertia columns existed (same package version, so the
+        # same key): read with the columns marked as not recorded
+        rows.extend({**old, **r} for r in doc["rows"])
     return pd.DataFrame(rows, columns=list(COLUMNS))
 
 

@@ -238,9 +238,10 @@ def test_description_error_reaches_every_method(monkeypatch):
 
     seen = []
 
-    class Res:
+    class Res:  # the EstimateResult attributes a sweep row reads
         fmep_mean = 1.0
         diagnostics = {"diverged": False}
+        settings = {"method_settings": {}}
 
     monkeypatch.setattr(acq, "simulate_bench", lambda *a, **k: (None, None, "sim"))
     from types import SimpleNamespace

@@ -218,3 +218,33 @@ def test_cli_refuses_another_commands_folder(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "holds a 'simulate' run, not a sweep; use --force" in err
     assert sorted(p.name for p in out.iterdir()) == ["settings.toml"]
+
+
+def test_rows_say_which_crank_inertia_the_estimate_used(tmp_path):
+    # two rigid cycles, exact edges: kalman fits its nominal crank inertia to the record
+    # (>= 1.7 cycles), raw has no nominal model; the fit of an exact record lands within
+    # 3 % of the engine file's inertia (the fired-record fit runs 1-2 % high, README)
+    from crank_slider import EngineParameters
+
+    spec = sweep.parse_spec(_spec(points=[{**POINT, "cycles": 2}], methods=["raw", "kalman"]))
+    (task,) = sweep.expand(spec)
+    rows = {r["method"]: r for r in sweep.run_task(task)}
+    assert all(list(r) == list(sweep.COLUMNS) for r in rows.values())
+    assert rows["kalman"]["error"] == "" and rows["raw"]["error"] == ""
+    i_file = EngineParameters.default().crankshaft_inertia
+    k = rows["kalman"]
+    assert k["inertia_source"] == "record" and k["inertia_not_fitted"] == ""
+    assert k["inertia_kg_m2"] == pytest.approx(i_file, rel=0.03)
+    r = rows["raw"]
+    assert r["inertia_source"] == "file" and r["inertia_kg_m2"] != r["inertia_kg_m2"]  # NaN
+    # a task stored before the columns existed (its rows without them) reads back with
+    # them marked as not recorded, not as a KeyError or a silent "file"
+    key = sweep.task_key(task)
+    old_rows = [{c: v for c, v in row.items() if c not in sweep.INERTIA_COLUMNS}
+                for row in rows.values()]
+    (tmp_path / sweep.TASKS_DIR).mkdir()
+    sweep._store(tmp_path / sweep.TASKS_DIR, key, task, old_rows)
+    df = sweep.collect(tmp_path, [task])
+    assert list(df.columns) == list(sweep.COLUMNS)
+    assert (df["inertia_source"] == sweep.NOT_RECORDED).all()
+    assert df["inertia_kg_m2"].isna().all() and (df["inertia_not_fitted"] == "").all()
