@@ -38,10 +38,20 @@ _numba_cache.register_package(os.path.dirname(os.path.abspath(__file__)),
                               os.path.dirname(os.path.abspath(_numba_cache.__file__)))
 _import_numba = _numba_cache.import_numba
 
-__all__ = ["nominal_rhs", "compiled", "numba_available", "P_HEADER"]
+__all__ = ["nominal_rhs", "throw_force", "compiled", "numba_available", "P_HEADER"]
 
 TWO_PI = 2.0 * math.pi
 P_HEADER = 4  # m, h, n_tab, area
+
+
+def throw_force(p_gas, area, lever, grav, djs, phid):
+    """The generalized force on the throw angle phi of eq. 13 but for its inertia
+    term -J_s(phi) phi_ddot (N m): the gas force through the lever (p_gas Pa across
+    the piston, area m^2, lever dx/dphi m/rad), gravity (N m) and the rod and
+    piston's velocity term -J_s'(phi) phi_dot^2 / 2 (djs kg m^2/rad, phid rad/s).
+    Floats in the kernels (:func:`nominal_rhs`); numpy arrays broadcast
+    (:meth:`observer.nominal.NominalModel.quasi_static_deflection`)."""
+    return -p_gas * area * lever + grav - 0.5 * djs * phid * phid
 
 
 def nominal_rhs(x, p_gas, t_load, P, C, out):
@@ -76,7 +86,7 @@ def nominal_rhs(x, p_gas, t_load, P, C, out):
     djs = ((C[i, 4] * s + C[i, 5]) * s + C[i, 6]) * s + C[i, 7]
     lever = ((C[i, 8] * s + C[i, 9]) * s + C[i, 10]) * s + C[i, 11]
     grav = ((C[i, 12] * s + C[i, 13]) * s + C[i, 14]) * s + C[i, 15]
-    g = -p_gas * area * lever + grav - 0.5 * djs * phid * phid
+    g = throw_force(p_gas, area, lever, grav, djs, phid)
     bu = 0.0
     bdb = 0.0
     for j in range(n):
@@ -109,6 +119,7 @@ def kernel(inline: bool = False):
     return deco
 
 
+kernel(inline=True)(throw_force)
 kernel(inline=True)(nominal_rhs)
 
 

@@ -36,7 +36,7 @@ from scipy.interpolate import CubicSpline
 
 from crank_slider import CrankSlider, EngineParameters
 
-from .kernels import as_float_array, nominal_rhs
+from .kernels import as_float_array, nominal_rhs, throw_force
 
 __all__ = ["NominalModel", "PeriodicTable"]
 
@@ -265,8 +265,9 @@ class NominalModel:
         th = np.asarray(theta, dtype=float)
         thd, thdd = np.asarray(theta_dot, dtype=float), np.asarray(theta_ddot, dtype=float)
         tab = self.tables_at(th)
-        q_throw = (-np.asarray(p_gas, dtype=float) * self._area * tab["lever"] + tab["gravity"]
-                   - tab["J_s"] * thdd - 0.5 * tab["dJ_s"] * thd * thd)
+        # eq. 13's throw force (its one definition, the kernels'), with the inertia term
+        q_throw = (throw_force(np.asarray(p_gas, dtype=float), self._area, tab["lever"],
+                               tab["gravity"], tab["dJ_s"], thd) - tab["J_s"] * thdd)
         forces = np.column_stack([q_throw, -np.broadcast_to(np.asarray(t_load, float), th.shape)])
         return forces @ self.residual_flexibility.T
 
