@@ -121,18 +121,42 @@ class TabulatedPOmega:
         periodic cubic splines of J (the crank's own inertia included), J',
         the gas lever dx/dtheta and the gravity torque, from the Pinocchio
         plant at the grid points (``observer.nominal._rigid_tables``).
+    tables : ndarray, shape (4, n), optional
+        The rigid tables (J less the crank inertia, J', the gas lever, the
+        gravity torque; :attr:`rigid_tables` of another instance) to reuse
+        instead of evaluating them (~3 s): valid only for the same rod,
+        piston and geometry, e.g. an engine that differs by the flywheel
+        alone (the flywheel's inertia is not in them and it has no gravity
+        torque; as :class:`observer.nominal.NominalModel`'s ``tables``).
+        ``n`` is then the tables' own.
+
+    Attributes
+    ----------
+    params : EngineParameters
+        The engine's parameters (those of ``rigid_plant``).
+    rigid_tables : ndarray, shape (4, n)
+        J - I_crank (kg m^2), J' (kg m^2/rad), dx/dtheta (m/rad), gravity
+        torque (N m) at n angles over a revolution.
 
     Calling it with (theta, theta_dot, theta_ddot, p_gas, t_load) gives T_f
     in N m like :func:`p_omega_friction`: Python scalars in, a float out by
     a fast scalar path; arrays broadcast together, vectorised.
     """
 
-    def __init__(self, rigid_plant, n: int = 2880) -> None:
+    def __init__(self, rigid_plant, n: int = 2880, *, tables: np.ndarray | None = None) -> None:
         _check_rigid(rigid_plant, "TabulatedPOmega")
-        if int(n) != n or n < 16:
-            raise ValueError(f"n must be an integer >= 16, got {n!r}")
-        n = int(n)
-        tab = _rigid_tables(rigid_plant, n)
+        if tables is None:
+            if int(n) != n or n < 16:
+                raise ValueError(f"n must be an integer >= 16, got {n!r}")
+            n = int(n)
+            tab = _rigid_tables(rigid_plant, n)
+        else:
+            tab = np.array(tables, dtype=float, copy=True)
+            if tab.ndim != 2 or tab.shape[0] != 4 or tab.shape[1] < 16:
+                raise ValueError(f"tables must be (4, n >= 16) (J - I_crank, J', lever, "
+                                 f"gravity), got shape {tab.shape}")
+            n = tab.shape[1]
+        self.rigid_tables = tab
         j = tab[0] + rigid_plant.params.crankshaft_inertia
         self.n = n
         self.params = rigid_plant.params

@@ -127,6 +127,21 @@ def _p_omega(params: EngineParameters) -> TabulatedPOmega:
     return _p_omega_cached(_without_friction(params))
 
 
+@lru_cache(maxsize=16)
+def _p_omega_refitted_cached(params: EngineParameters,
+                             fitted: EngineParameters) -> TabulatedPOmega:
+    return TabulatedPOmega(CrankSlider(fitted, elastic=False),
+                           tables=_p_omega_cached(params).rigid_tables)
+
+
+def _p_omega_refitted(params: EngineParameters, fitted: EngineParameters) -> TabulatedPOmega:
+    """P-omega of ``fitted``: ``params`` with another flywheel (the record's crank
+    inertia, :func:`observer.calibrate.with_crankshaft_inertia`), the rigid tables
+    of ``params`` reused (the flywheel is not in them; tests/test_p_omega_inertia.py
+    checks them against a fresh evaluation)."""
+    return _p_omega_refitted_cached(_without_friction(params), _without_friction(fitted))
+
+
 @dataclass
 class _Context:
     """What every method is given: the record's signals in SI units, the engine."""
@@ -176,6 +191,9 @@ class _MethodOutput:
     q: np.ndarray | None
     diagnostics: dict
     settings: dict
+    # what _inertia_from_record gave when the method fitted the crank inertia to
+    # the record (inertia="record"), for the P-omega step to reuse; None: not tried
+    inertia_fit: dict | None = None
 
 
 # ------------------------------------------------------------ methods
@@ -418,6 +436,90 @@ def _calibrated(ctx: _Context, inertia: str, static_correction) -> tuple[_Contex
     return ctx, static_correction, info
 
 
+#: where the P-omega step (eq. 30) takes the crank inertia from (``estimate``'s
+#: ``p_omega_inertia``): the engine file, the record's fit, or the fit where it differs
+#: from the file by more than the threshold below
+P_OMEGA_INERTIA = ("file", "record", "auto")
+#: "auto" takes the fit when |fit - file| > P_OMEGA_AUTO_REL * file + P_OMEGA_AUTO_K * u,
+#: u the fit's standard uncertainty (:func:`observer.calibrate._inertia_uncertainty`):
+#: the fit's own bias on this project's records (+0.6 .. +1.4 % on the exact file, the
+#: friction's ripple in phase with theta_ddot) with room, plus two of its uncertainties
+#: (estimate's docstring has the measurement behind it)
+P_OMEGA_AUTO_REL = 0.025
+P_OMEGA_AUTO_K = 2.0
+
+
+def _p_omega_engine(ctx: _Context, out: _MethodOutput, choice: str
+                    ) -> tuple[EngineParameters, dict]:
+    """The engine the P-omega step runs on (``params``, or ``params`` with the
+    record's crank inertia) and the diagnostics that say which and why
+    (``p_omega_inertia_*``: source, the inertia used, the file's, the fit and its
+    standard uncertainty, the "auto" threshold, the reason for the file's), all
+    in kg m^2.
+
+    The fit is :func:`_inertia_from_record` on the record and the engine file
+    at nominal factor 1 (the file's own rod and piston, those P-omega uses):
+    the one the method made when it fitted its nominal model at factor 1
+    (kalman, smo with ``inertia="record"``), else made here, once.
+    """
+    i_file = ctx.params.crankshaft_inertia
+    info: dict = {"p_omega_inertia_file_kg_m2": i_file}
+    if choice == "file":
+        return ctx.params, {"p_omega_inertia_source": "file", "p_omega_inertia_kg_m2": i_file,
+                            **info}
+    from .calibrate import CalibrationError, with_crankshaft_inertia
+
+    cal = out.inertia_fit if ctx.nominal_factor == 1.0 else None
+    if cal is None:
+        missing = [c for c in ("y1", "y2", "y3") if c not in ctx.y]
+        if missing:
+            cal = {"inertia_source": "file",
+                   "inertia_not_fitted": f"the crank-inertia fit needs y1, y2 and y3; the "
+                                         f"record has no {', '.join(missing)}"}
+        else:
+            try:
+                _, cal = _inertia_from_record(replace(ctx, nominal_factor=1.0,
+                                                      nominal_params=None))
+            except (np.linalg.LinAlgError, ValueError) as exc:  # e.g. NaN rows under "warn"
+                cal = {"inertia_source": "file", "inertia_not_fitted": f"the fit failed: {exc}"}
+    fit = cal.get("inertia_fitted_kg_m2") if cal["inertia_source"] == "record" else None
+    stderr = cal.get("inertia_stderr_kg_m2")
+    if stderr is not None:
+        info["p_omega_inertia_stderr_kg_m2"] = float(stderr)
+    reason, warn = cal.get("inertia_not_fitted"), fit is None
+    if fit is not None:
+        info["p_omega_inertia_fitted_kg_m2"] = float(fit)
+        if choice == "auto":
+            thr = P_OMEGA_AUTO_REL * i_file + P_OMEGA_AUTO_K * float(stderr)
+            info["p_omega_inertia_threshold_kg_m2"] = thr
+            if abs(fit - i_file) <= thr:
+                reason = (f"the fit {fit:.5g} kg m^2 is within the threshold {thr:.3g} kg m^2 "
+                          f"({100 * P_OMEGA_AUTO_REL:g} % of the file's {i_file:.5g} + "
+                          f"{P_OMEGA_AUTO_K:g} x its uncertainty {stderr:.2g}) of the file's")
+                fit = None
+    params = ctx.params
+    if fit is not None:
+        try:
+            params = with_crankshaft_inertia(ctx.params, fit)
+        except CalibrationError as exc:
+            reason, warn = str(exc), True
+    if params is ctx.params:
+        info.update({"p_omega_inertia_source": "file", "p_omega_inertia_kg_m2": i_file,
+                     "p_omega_inertia_reason": str(reason)})
+        if warn:
+            warnings.warn(f"estimate: P-omega on the engine file's crank inertia {i_file:.5g} "
+                          f"kg m^2 (p_omega_inertia={choice!r}; the record's fit was not "
+                          f"usable: {reason})", EstimationWarning, stacklevel=3)
+        return params, info
+    info.update({"p_omega_inertia_source": "record",
+                 "p_omega_inertia_kg_m2": float(params.crankshaft_inertia)})
+    if choice == "auto":
+        info["p_omega_inertia_reason"] = (
+            f"the fit differs from the file's by {abs(fit - i_file):.3g} kg m^2, more than "
+            f"the threshold {info['p_omega_inertia_threshold_kg_m2']:.3g}")
+    return params, info
+
+
 def _method_kalman(ctx: _Context, *, accel_noise: float | None = None,
                    modal_accel_noise: float = KALMAN_MODAL_ACCEL_NOISE, meas_noise="auto",
                    max_substep: float | None = None, inertia: str = "record",
@@ -436,8 +538,10 @@ def _method_kalman(ctx: _Context, *, accel_noise: float | None = None,
         sig = _estimated_noise(ctx, grid, x0, q, max_substep)
         info["meas_noise_estimated"] = sig.tolist()
     g = S.design_kalman(nom, grid, accel_noise=q, meas_noise=sig)
-    return _sampled_output(ctx, S.KalmanObserver(nom, g, x0, max_substep=max_substep), g,
-                           grid, info)
+    out = _sampled_output(ctx, S.KalmanObserver(nom, g, x0, max_substep=max_substep), g,
+                          grid, info)
+    out.inertia_fit = cal if inertia == "record" else None
+    return out
 
 
 def _method_smo(ctx: _Context, *, bandwidth="auto", meas_noise="auto",
@@ -467,9 +571,11 @@ def _method_smo(ctx: _Context, *, bandwidth="auto", meas_noise="auto",
         bandwidth = S.equivalent_bandwidth(nom, gk, float(np.median(np.diff(ctx.t))))
         info["bandwidth_from_kalman"] = bandwidth.tolist()
     g = S.design_sampled_smo(nom, grid, bandwidth=bandwidth, **options)
-    return _sampled_output(ctx, S.SampledSlidingModeObserver(nom, g, x0,
-                                                             max_substep=max_substep), g, grid,
-                           info)
+    out = _sampled_output(ctx, S.SampledSlidingModeObserver(nom, g, x0,
+                                                            max_substep=max_substep), g, grid,
+                          info)
+    out.inertia_fit = cal if inertia == "record" else None
+    return out
 
 
 def _method_smo_continuous(ctx: _Context, **gain_options) -> _MethodOutput:
@@ -734,7 +840,7 @@ def _check_health(res_theta, res_theta_dot, ctx: _Context, diag: dict) -> list[s
 def estimate(record, params: EngineParameters, *, method: str = DEFAULT_METHOD,
              nominal_factor: float = 1.0, load: float | None = None,
              on_divergence: str = "raise", progress: bool = False,
-             **options) -> EstimateResult:
+             p_omega_inertia: str = "file", **options) -> EstimateResult:
     """Instantaneous friction torque from a bench record, without the truth.
 
     Parameters
@@ -786,6 +892,9 @@ def estimate(record, params: EngineParameters, *, method: str = DEFAULT_METHOD,
         raise ValueError(f"nominal_factor must be between 0.5 and 1.5, got {nominal_factor!r}")
     if on_divergence not in ("raise", "warn"):
         raise ValueError(f"on_divergence must be 'raise' or 'warn', got {on_divergence!r}")
+    if not isinstance(p_omega_inertia, str) or p_omega_inertia not in P_OMEGA_INERTIA:
+        raise ValueError(f"p_omega_inertia must be one of {', '.join(map(repr, P_OMEGA_INERTIA))}"
+                         f" (the crank inertia P-omega uses), got {p_omega_inertia!r}")
     spec = METHODS[method]
     t, y, p_cyl, t_load = _record_arrays(record, load, method)
     if t.size < 3:
@@ -812,9 +921,11 @@ def estimate(record, params: EngineParameters, *, method: str = DEFAULT_METHOD,
     # busy 2-core machine (measured: 23 ms a triangular solve)
     with threadpool_limits(limits=1, user_api="blas"):
         out = spec.function(ctx, **options)
-    tab = _p_omega(params)
+    po_params, po_info = _p_omega_engine(ctx, out, p_omega_inertia)
+    tab = _p_omega(params) if po_params is params else _p_omega_refitted(params, po_params)
     tfe = np.asarray(tab(out.theta, out.theta_dot, out.theta_ddot, ctx.p_gas, ctx.t_load))
     diag = dict(out.diagnostics)
+    diag.update(po_info)
     problems = [str(f) for f in data_errors] + _check_health(out.theta, out.theta_dot, ctx,
                                                              diag)
     diag["data_findings"] = [str(f) for f in data_findings]
@@ -824,6 +935,8 @@ def estimate(record, params: EngineParameters, *, method: str = DEFAULT_METHOD,
     cycles = cycle_table(out.theta, t, tfe, params.displacement) if not diverged else \
         cycle_table(np.zeros(0), np.zeros(0), np.zeros(0), params.displacement)
     settings = {"method": method, "nominal_factor": float(nominal_factor),
+                "p_omega_inertia": p_omega_inertia,
+                "p_omega_crankshaft_inertia": po_info["p_omega_inertia_kg_m2"],
                 "options": {k: _plain(v) for k, v in options.items()},
                 "method_settings": {k: _plain(v) for k, v in out.settings.items()},
                 "record": {"source": str(getattr(record, "source", "")), "rows": int(t.size),

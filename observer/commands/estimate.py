@@ -37,7 +37,7 @@ HELP = "estimate the friction torque from a bench record (CSV)"
 
 
 def add_arguments(p) -> None:
-    from observer.pipeline import DEFAULT_METHOD, METHODS
+    from observer.pipeline import DEFAULT_METHOD, METHODS, P_OMEGA_INERTIA
 
     p.add_argument("record", help="bench record, CSV (t [s], y1 [rad], p_cyl [bar], "
                                   "optional y2, y3, T_load)")
@@ -53,6 +53,12 @@ def add_arguments(p) -> None:
                    help="kalman and smo: the nominal model's crank inertia fitted to the "
                         "record (record, their default; then the static correction of the "
                         "measured states) or the engine file's as it is (file)")
+    p.add_argument("--p-omega-inertia", choices=P_OMEGA_INERTIA, default="file",
+                   help="every method: the crank inertia of the P-omega step, the engine "
+                        "file's (file, the default), the file's with the crankshaft inertia "
+                        "fitted to the record (record; needs y1, y2, y3), or the fit only "
+                        "where it differs from the file's by more than the fit's bias and "
+                        "uncertainty allow (auto); settings.toml says which was used")
     p.add_argument("--load", type=float, default=None,
                    help="constant load torque in N m when the record has no T_load column")
     p.add_argument("--truth", default=None,
@@ -183,7 +189,7 @@ def run(args) -> int:
         try:
             res = estimate(rec, params, method=args.method, nominal_factor=nominal_factor,
                            load=load, on_divergence="warn" if args.warn_only else "raise",
-                           **extra)
+                           p_omega_inertia=args.p_omega_inertia, **extra)
         except EstimationError as exc:
             raise RunFailed(str(exc)) from exc
         except ValueError as exc:  # the method and the record do not fit together
