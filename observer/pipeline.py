@@ -50,6 +50,13 @@ An engine description error reaches every method through ``params``: pass
 every method and the observers' nominal model both use the scaled engine
 (:func:`estimate`).
 
+The P-omega step's crank inertia (``p_omega_inertia``, every method): the
+engine file's as given ("file", the default), the record's own fit put into
+the file ("record"), or the fit only where it differs from the file's by more
+than the fit's bias and uncertainty allow ("auto"; :func:`estimate` has the
+measurement). A file whose crank inertia is off by 5-20 % gives eps_fe
+0.8-3.7 on the file's inertia, 0.12-0.30 on the fit.
+
 Cycles are delimited at theta = k 720 deg of the estimated angle (0 at
 gas-exchange TDC, as the record's y1); partial cycles are dropped. Per cycle:
 the mean friction torque over crank angle, (1 / 4 pi) integral T_f dtheta,
@@ -441,11 +448,12 @@ def _calibrated(ctx: _Context, inertia: str, static_correction) -> tuple[_Contex
 #: from the file by more than the threshold below
 P_OMEGA_INERTIA = ("file", "record", "auto")
 #: "auto" takes the fit when |fit - file| > P_OMEGA_AUTO_REL * file + P_OMEGA_AUTO_K * u,
-#: u the fit's standard uncertainty (:func:`observer.calibrate._inertia_uncertainty`):
-#: the fit's own bias on this project's records (+0.6 .. +1.4 % on the exact file, the
-#: friction's ripple in phase with theta_ddot) with room, plus two of its uncertainties
-#: (estimate's docstring has the measurement behind it)
-P_OMEGA_AUTO_REL = 0.025
+#: u the fit's standard uncertainty (:func:`observer.calibrate._inertia_uncertainty`,
+#: 0.6-1.0 % of it on the paper's cases): the largest bias of the fit measured on an
+#: exact file (+0.75 .. +1.41 %: the friction's ripple in phase with theta_ddot; the
+#: paper's cases, ideal and realistic 1-deg rows, benchmarks/p_omega_inertia_table.py)
+#: rounded up, plus two uncertainties. estimate's docstring has the measurement.
+P_OMEGA_AUTO_REL = 0.015
 P_OMEGA_AUTO_K = 2.0
 
 
@@ -856,16 +864,50 @@ def estimate(record, params: EngineParameters, *, method: str = DEFAULT_METHOD,
     nominal_factor : float
         Scales the nominal model's masses, inertias, stiffnesses and damping
         (0.8: the paper's 20 %-low nominal; 1.0: the engine file as is).
-        Between 0.5 and 1.5. P-omega always uses ``params`` as given: to
-        give every method (the P-omega baselines too) a wrong engine
-        description, pass a scaled engine (``params.scaled(0.8)``) with
-        ``nominal_factor=1.0``; the observers' nominal model is then the
-        scaled engine as well.
+        Between 0.5 and 1.5. P-omega uses ``params`` as given (its crank
+        inertia aside, see ``p_omega_inertia``): to give every method (the
+        P-omega baselines too) a wrong engine description, pass a scaled
+        engine (``params.scaled(0.8)``) with ``nominal_factor=1.0``; the
+        observers' nominal model is then the scaled engine as well.
     load : float, optional
         Constant load torque in N m when the record has no T_load column.
     on_divergence : {"raise", "warn"}
         A diverged estimate raises :class:`EstimationError` (default) or
         warns (:class:`EstimationWarning`) and is flagged in diagnostics.
+    p_omega_inertia : {"file", "record", "auto"}
+        The crankshaft inertia (kg m^2) of the P-omega step (eq. 30), for
+        every method. ``"file"`` (default): ``params`` as given, the
+        estimate as it was before this option. ``"record"``: ``params`` with
+        its crankshaft inertia replaced by the record's own fit
+        (:func:`_inertia_from_record` on the record and ``params`` at nominal
+        factor 1, the file's own rod and piston; put in by the flywheel's
+        thickness, :func:`observer.calibrate.with_crankshaft_inertia`). The fit
+        is made once: kalman and smo reuse the one their nominal model got
+        (``inertia="record"``, nominal factor 1), other methods make it here.
+        It needs y1, y2, y3 and 1.7 cycles; without a usable fit the file's
+        inertia is used, with the reason in the diagnostics and an
+        :class:`EstimationWarning`. ``"auto"``: the fit only where |fit -
+        file| > P_OMEGA_AUTO_REL (1.5 %) of the file's + P_OMEGA_AUTO_K (2)
+        times the fit's standard uncertainty u
+        (:func:`observer.calibrate._inertia_uncertainty`), else the file's.
+        Why: on the paper's cases (ideal and realistic 1-deg rows, kalman
+        and lowpass, benchmarks/p_omega_inertia_table.py) the fit is +0.83 ..
+        +1.35 % off the plant's with u 0.57-1.05 %, so the threshold is
+        2.7-4.2 % of the file's; an exact file then stays (its |fit - file| at
+        most 0.38 of the threshold) and keeps eps_fe 0.016-0.158, where
+        "record" gives 0.136-0.242; files 3-20 % low, 10 % high or all 20 %
+        low (``scaled(0.8)``) go to the fit (eps_fe 0.12-0.30, against
+        0.48-3.67 on the file's); files 2 % low or 2-3 % high stay (0.32-0.54,
+        the fit would give 0.13-0.24; 2 % low sits at 0.95 of it): the
+        fit's bias cannot be told from such an error. A threshold of 2 u
+        alone gave a lower mean over those rows (0.230 against 0.263) but
+        the fit's bias reaches +2.4 % on realistic 0.1-deg rows (README), which
+        would move an exact file onto the fit. Diagnostics
+        ``p_omega_inertia_source`` ("file" / "record"),
+        ``p_omega_inertia_kg_m2`` (the inertia used), ``_file_kg_m2``,
+        ``_fitted_kg_m2``, ``_stderr_kg_m2``, ``_threshold_kg_m2`` (auto),
+        ``_reason`` (why the file's); settings ``p_omega_inertia`` and
+        ``p_omega_crankshaft_inertia``.
     **options
         The method's own settings (e.g. ``accel_noise``, ``meas_noise`` for
         kalman; ``bandwidth``, ``boundary_layer`` for smo). For both:
@@ -877,7 +919,8 @@ def estimate(record, params: EngineParameters, *, method: str = DEFAULT_METHOD,
         ``static_correction`` (None, default: on when the inertia was fitted;
         True / False: the left-out modes' quasi-static deflection removed
         from y before x_m = Cbar^-1 y or not, see ``_statically_corrected``).
-        P-omega is not affected: it uses ``params`` as given.
+        These change the nominal model only; P-omega's inertia is
+        ``p_omega_inertia``'s.
 
     Returns
     -------

@@ -65,10 +65,10 @@ def test_a_20_percent_low_file_is_rescued_by_the_record_fit(bench, method):
     e_file, r_file = _run(rec, truth, LOW, method, "file")
     e_rec, r_rec = _run(rec, truth, LOW, method, "record")
     e_auto, r_auto = _run(rec, truth, LOW, method, "auto")
-    # measured (kalman / lowpass): file 3.36 / 3.31, record 0.21 / 0.22: the
+    # measured (kalman / lowpass): file 3.25 / 3.20, record 0.208 / 0.222: the
     # file's 20 % inertia error times theta_ddot swamps the friction. At least
-    # 8 times smaller (measured 15-16), and record below 0.35 (measured 0.21-0.22;
-    # the fit is ~1 % high, which alone costs ~0.2 here)
+    # 8 times smaller (measured 15.6 / 14.4), and record below 0.35 (the fit is
+    # 1.0 % high, which alone costs ~0.2 here: README, p_omega_inertia)
     assert e_file > 2.0, e_file
     assert e_rec <= e_file / 8.0 and e_rec <= 0.35, (e_file, e_rec)
     d = r_rec.diagnostics
@@ -86,7 +86,7 @@ def test_a_20_percent_low_file_is_rescued_by_the_record_fit(bench, method):
     assert r_rec.settings["p_omega_crankshaft_inertia"] == d["p_omega_inertia_kg_m2"]
     assert r_file.settings["p_omega_crankshaft_inertia"] == pytest.approx(0.8 * I_TRUE,
                                                                           rel=1e-9)
-    # "auto": the fit is 26 % above the file's, far over the threshold (~4 %):
+    # "auto": the fit is 26 % above the file's, far over the threshold (4.2 %):
     # the record's inertia, so the same friction to the bit
     da = r_auto.diagnostics
     assert da["p_omega_inertia_source"] == "record"
@@ -110,8 +110,9 @@ def test_the_exact_file_is_kept_by_auto(bench):
         e_rec, r_rec = _run(rec, truth, P0, method, "record")
         e_auto, r_auto = _run(rec, truth, P0, method, "auto")
         d = r_auto.diagnostics
-        # the fit is ~1 % high (its bias), inside the threshold of 2.5 % plus two
-        # uncertainties: "auto" keeps the file, so it equals "file" to the bit
+        # the fit is 0.8 % high (its bias), inside the threshold of 1.5 % plus two
+        # uncertainties (4.2 % here): "auto" keeps the file, so it equals "file"
+        # to the bit
         assert d["p_omega_inertia_source"] == "file"
         assert "within the threshold" in d["p_omega_inertia_reason"]
         thr = d["p_omega_inertia_threshold_kg_m2"]
@@ -121,7 +122,7 @@ def test_the_exact_file_is_kept_by_auto(bench):
         assert np.array_equal(r_auto.T_fe, r_file.T_fe) and e_auto == e_file
         assert d["p_omega_inertia_kg_m2"] == I_TRUE
         # while "record" does change it (the option is live), and for the worse
-        # with an exact file (measured kalman 0.158 -> 0.190, lowpass 0.094 -> 0.190)
+        # with an exact file (measured kalman 0.161 -> 0.187, lowpass 0.102 -> 0.190)
         assert not np.array_equal(r_rec.T_fe, r_file.T_fe)
         assert e_rec > e_file, (method, e_file, e_rec)
     # the default is "file": today's estimate, to the bit
@@ -140,6 +141,11 @@ def test_one_fit_per_record_and_file_whatever_the_method(bench):
         "inertia_fitted_kg_m2"]
     assert lp.diagnostics["p_omega_inertia_fitted_kg_m2"] == k.diagnostics[
         "p_omega_inertia_fitted_kg_m2"]
+    for m in ("raw", "modal"):  # every method gets it, the same
+        r = estimate(rec, LOW, method=m, p_omega_inertia="record")
+        assert r.diagnostics["p_omega_inertia_fitted_kg_m2"] == k.diagnostics[
+            "p_omega_inertia_fitted_kg_m2"], m
+        assert r.diagnostics["p_omega_inertia_source"] == "record", m
     # with the paper's 20 %-low nominal the observer's fit is made against the
     # nominal's lighter rod and piston; P-omega's is against the file's own (those
     # of eq. 30): the factor-1 fit, again the baseline's number
