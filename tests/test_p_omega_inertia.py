@@ -141,7 +141,7 @@ def test_one_fit_per_record_and_file_whatever_the_method(bench):
         "inertia_fitted_kg_m2"]
     assert lp.diagnostics["p_omega_inertia_fitted_kg_m2"] == k.diagnostics[
         "p_omega_inertia_fitted_kg_m2"]
-    for m in ("raw", "modal"):  # every method gets it, the same
+    for m in ("smo", "raw", "modal"):  # every method gets it, the same
         r = estimate(rec, LOW, method=m, p_omega_inertia="record")
         assert r.diagnostics["p_omega_inertia_fitted_kg_m2"] == k.diagnostics[
             "p_omega_inertia_fitted_kg_m2"], m
