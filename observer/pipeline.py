@@ -83,7 +83,7 @@ from .nominal import NominalModel
 from .p_omega import TabulatedPOmega
 
 __all__ = ["estimate", "EstimateResult", "EstimationError", "EstimationWarning", "METHODS",
-           "DEFAULT_METHOD", "cycle_table", "finite_difference_derivatives"]
+           "DEFAULT_METHOD", "P_OMEGA_INERTIA", "cycle_table", "finite_difference_derivatives"]
 
 FOUR_PI = 4.0 * math.pi
 DEFAULT_METHOD = "kalman"
