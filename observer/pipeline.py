@@ -50,6 +50,13 @@ An engine description error reaches every method through ``params``: pass
 every method and the observers' nominal model both use the scaled engine
 (:func:`estimate`).
 
+The P-omega step's crank inertia (``p_omega_inertia``, every method): the
+engine file's as given ("file", the default), the record's own fit put into
+the file ("record"), or the fit only where it differs from the file's by more
+than the fit's bias and uncertainty allow ("auto"; :func:`estimate` has the
+measurement). A file whose crank inertia is off by 5-20 % gives eps_fe
+0.8-3.7 on the file's inertia, 0.12-0.30 on the fit.
+
 Cycles are delimited at theta = k 720 deg of the estimated angle (0 at
 gas-exchange TDC, as the record's y1); partial cycles are dropped. Per cycle:
 the mean friction torque over crank angle, (1 / 4 pi) integral T_f dtheta,
@@ -76,7 +83,7 @@ from .nominal import NominalModel
 from .p_omega import TabulatedPOmega
 
 __all__ = ["estimate", "EstimateResult", "EstimationError", "EstimationWarning", "METHODS",
-           "DEFAULT_METHOD", "cycle_table", "finite_difference_derivatives"]
+           "DEFAULT_METHOD", "P_OMEGA_INERTIA", "cycle_table", "finite_difference_derivatives"]
 
 FOUR_PI = 4.0 * math.pi
 DEFAULT_METHOD = "kalman"
@@ -125,6 +132,21 @@ def _p_omega_cached(params: EngineParameters) -> TabulatedPOmega:
 
 def _p_omega(params: EngineParameters) -> TabulatedPOmega:
     return _p_omega_cached(_without_friction(params))
+
+
+@lru_cache(maxsize=16)
+def _p_omega_refitted_cached(params: EngineParameters,
+                             fitted: EngineParameters) -> TabulatedPOmega:
+    return TabulatedPOmega(CrankSlider(fitted, elastic=False),
+                           tables=_p_omega_cached(params).rigid_tables)
+
+
+def _p_omega_refitted(params: EngineParameters, fitted: EngineParameters) -> TabulatedPOmega:
+    """P-omega of ``fitted``: ``params`` with another flywheel (the record's crank
+    inertia, :func:`observer.calibrate.with_crankshaft_inertia`), the rigid tables
+    of ``params`` reused (the flywheel is not in them; tests/test_p_omega_inertia.py
+    checks them against a fresh evaluation)."""
+    return _p_omega_refitted_cached(_without_friction(params), _without_friction(fitted))
 
 
 @dataclass
@@ -176,6 +198,9 @@ class _MethodOutput:
     q: np.ndarray | None
     diagnostics: dict
     settings: dict
+    # what _inertia_from_record gave when the method fitted the crank inertia to
+    # the record (inertia="record"), for the P-omega step to reuse; None: not tried
+    inertia_fit: dict | None = None
 
 
 # ------------------------------------------------------------ methods
@@ -418,6 +443,91 @@ def _calibrated(ctx: _Context, inertia: str, static_correction) -> tuple[_Contex
     return ctx, static_correction, info
 
 
+#: where the P-omega step (eq. 30) takes the crank inertia from (``estimate``'s
+#: ``p_omega_inertia``): the engine file, the record's fit, or the fit where it differs
+#: from the file by more than the threshold below
+P_OMEGA_INERTIA = ("file", "record", "auto")
+#: "auto" takes the fit when |fit - file| > P_OMEGA_AUTO_REL * file + P_OMEGA_AUTO_K * u,
+#: u the fit's standard uncertainty (:func:`observer.calibrate._inertia_uncertainty`,
+#: 0.6-1.0 % of it on the paper's cases): the largest bias of the fit measured on an
+#: exact file (+0.75 .. +1.41 %: the friction's ripple in phase with theta_ddot; the
+#: paper's cases, ideal and realistic 1-deg rows, benchmarks/p_omega_inertia_table.py)
+#: rounded up, plus two uncertainties. estimate's docstring has the measurement.
+P_OMEGA_AUTO_REL = 0.015
+P_OMEGA_AUTO_K = 2.0
+
+
+def _p_omega_engine(ctx: _Context, out: _MethodOutput, choice: str
+                    ) -> tuple[EngineParameters, dict]:
+    """The engine the P-omega step runs on (``params``, or ``params`` with the
+    record's crank inertia) and the diagnostics that say which and why
+    (``p_omega_inertia_*``: source, the inertia used, the file's, the fit and its
+    standard uncertainty, the "auto" threshold, the reason for the file's), all
+    in kg m^2.
+
+    The fit is :func:`_inertia_from_record` on the record and the engine file
+    at nominal factor 1 (the file's own rod and piston, those P-omega uses):
+    the one the method made when it fitted its nominal model at factor 1
+    (kalman, smo with ``inertia="record"``), else made here, once.
+    """
+    i_file = ctx.params.crankshaft_inertia
+    info: dict = {"p_omega_inertia_file_kg_m2": i_file}
+    if choice == "file":
+        return ctx.params, {"p_omega_inertia_source": "file", "p_omega_inertia_kg_m2": i_file,
+                            **info}
+    from .calibrate import CalibrationError, with_crankshaft_inertia
+
+    cal = out.inertia_fit if ctx.nominal_factor == 1.0 else None
+    if cal is None:
+        missing = [c for c in ("y1", "y2", "y3") if c not in ctx.y]
+        if missing:
+            cal = {"inertia_source": "file",
+                   "inertia_not_fitted": f"the crank-inertia fit needs y1, y2 and y3; the "
+                                         f"record has no {', '.join(missing)}"}
+        else:
+            try:
+                _, cal = _inertia_from_record(replace(ctx, nominal_factor=1.0,
+                                                      nominal_params=None))
+            except (np.linalg.LinAlgError, ValueError) as exc:  # e.g. NaN rows under "warn"
+                cal = {"inertia_source": "file", "inertia_not_fitted": f"the fit failed: {exc}"}
+    fit = cal.get("inertia_fitted_kg_m2") if cal["inertia_source"] == "record" else None
+    stderr = cal.get("inertia_stderr_kg_m2")
+    if stderr is not None:
+        info["p_omega_inertia_stderr_kg_m2"] = float(stderr)
+    reason, warn = cal.get("inertia_not_fitted"), fit is None
+    if fit is not None:
+        info["p_omega_inertia_fitted_kg_m2"] = float(fit)
+        if choice == "auto":
+            thr = P_OMEGA_AUTO_REL * i_file + P_OMEGA_AUTO_K * float(stderr)
+            info["p_omega_inertia_threshold_kg_m2"] = thr
+            if abs(fit - i_file) <= thr:
+                reason = (f"the fit {fit:.5g} kg m^2 is within the threshold {thr:.3g} kg m^2 "
+                          f"({100 * P_OMEGA_AUTO_REL:g} % of the file's {i_file:.5g} + "
+                          f"{P_OMEGA_AUTO_K:g} x its uncertainty {stderr:.2g}) of the file's")
+                fit = None
+    params = ctx.params
+    if fit is not None:
+        try:
+            params = with_crankshaft_inertia(ctx.params, fit)
+        except CalibrationError as exc:
+            reason, warn = str(exc), True
+    if params is ctx.params:
+        info.update({"p_omega_inertia_source": "file", "p_omega_inertia_kg_m2": i_file,
+                     "p_omega_inertia_reason": str(reason)})
+        if warn:
+            warnings.warn(f"estimate: P-omega on the engine file's crank inertia {i_file:.5g} "
+                          f"kg m^2 (p_omega_inertia={choice!r}; the record's fit was not "
+                          f"usable: {reason})", EstimationWarning, stacklevel=3)
+        return params, info
+    info.update({"p_omega_inertia_source": "record",
+                 "p_omega_inertia_kg_m2": float(params.crankshaft_inertia)})
+    if choice == "auto":
+        info["p_omega_inertia_reason"] = (
+            f"the fit differs from the file's by {abs(fit - i_file):.3g} kg m^2, more than "
+            f"the threshold {info['p_omega_inertia_threshold_kg_m2']:.3g}")
+    return params, info
+
+
 def _method_kalman(ctx: _Context, *, accel_noise: float | None = None,
                    modal_accel_noise: float = KALMAN_MODAL_ACCEL_NOISE, meas_noise="auto",
                    max_substep: float | None = None, inertia: str = "record",
@@ -436,8 +546,10 @@ def _method_kalman(ctx: _Context, *, accel_noise: float | None = None,
         sig = _estimated_noise(ctx, grid, x0, q, max_substep)
         info["meas_noise_estimated"] = sig.tolist()
     g = S.design_kalman(nom, grid, accel_noise=q, meas_noise=sig)
-    return _sampled_output(ctx, S.KalmanObserver(nom, g, x0, max_substep=max_substep), g,
-                           grid, info)
+    out = _sampled_output(ctx, S.KalmanObserver(nom, g, x0, max_substep=max_substep), g,
+                          grid, info)
+    out.inertia_fit = cal if inertia == "record" else None
+    return out
 
 
 def _method_smo(ctx: _Context, *, bandwidth="auto", meas_noise="auto",
@@ -467,9 +579,11 @@ def _method_smo(ctx: _Context, *, bandwidth="auto", meas_noise="auto",
         bandwidth = S.equivalent_bandwidth(nom, gk, float(np.median(np.diff(ctx.t))))
         info["bandwidth_from_kalman"] = bandwidth.tolist()
     g = S.design_sampled_smo(nom, grid, bandwidth=bandwidth, **options)
-    return _sampled_output(ctx, S.SampledSlidingModeObserver(nom, g, x0,
-                                                             max_substep=max_substep), g, grid,
-                           info)
+    out = _sampled_output(ctx, S.SampledSlidingModeObserver(nom, g, x0,
+                                                            max_substep=max_substep), g, grid,
+                          info)
+    out.inertia_fit = cal if inertia == "record" else None
+    return out
 
 
 def _method_smo_continuous(ctx: _Context, **gain_options) -> _MethodOutput:
@@ -734,7 +848,7 @@ def _check_health(res_theta, res_theta_dot, ctx: _Context, diag: dict) -> list[s
 def estimate(record, params: EngineParameters, *, method: str = DEFAULT_METHOD,
              nominal_factor: float = 1.0, load: float | None = None,
              on_divergence: str = "raise", progress: bool = False,
-             **options) -> EstimateResult:
+             p_omega_inertia: str = "file", **options) -> EstimateResult:
     """Instantaneous friction torque from a bench record, without the truth.
 
     Parameters
@@ -750,16 +864,50 @@ def estimate(record, params: EngineParameters, *, method: str = DEFAULT_METHOD,
     nominal_factor : float
         Scales the nominal model's masses, inertias, stiffnesses and damping
         (0.8: the paper's 20 %-low nominal; 1.0: the engine file as is).
-        Between 0.5 and 1.5. P-omega always uses ``params`` as given: to
-        give every method (the P-omega baselines too) a wrong engine
-        description, pass a scaled engine (``params.scaled(0.8)``) with
-        ``nominal_factor=1.0``; the observers' nominal model is then the
-        scaled engine as well.
+        Between 0.5 and 1.5. P-omega uses ``params`` as given (its crank
+        inertia aside, see ``p_omega_inertia``): to give every method (the
+        P-omega baselines too) a wrong engine description, pass a scaled
+        engine (``params.scaled(0.8)``) with ``nominal_factor=1.0``; the
+        observers' nominal model is then the scaled engine as well.
     load : float, optional
         Constant load torque in N m when the record has no T_load column.
     on_divergence : {"raise", "warn"}
         A diverged estimate raises :class:`EstimationError` (default) or
         warns (:class:`EstimationWarning`) and is flagged in diagnostics.
+    p_omega_inertia : {"file", "record", "auto"}
+        The crankshaft inertia (kg m^2) of the P-omega step (eq. 30), for
+        every method. ``"file"`` (default): ``params`` as given, the
+        estimate as it was before this option. ``"record"``: ``params`` with
+        its crankshaft inertia replaced by the record's own fit
+        (:func:`_inertia_from_record` on the record and ``params`` at nominal
+        factor 1, the file's own rod and piston; put in by the flywheel's
+        thickness, :func:`observer.calibrate.with_crankshaft_inertia`). The fit
+        is made once: kalman and smo reuse the one their nominal model got
+        (``inertia="record"``, nominal factor 1), other methods make it here.
+        It needs y1, y2, y3 and 1.7 cycles; without a usable fit the file's
+        inertia is used, with the reason in the diagnostics and an
+        :class:`EstimationWarning`. ``"auto"``: the fit only where |fit -
+        file| > P_OMEGA_AUTO_REL (1.5 %) of the file's + P_OMEGA_AUTO_K (2)
+        times the fit's standard uncertainty u
+        (:func:`observer.calibrate._inertia_uncertainty`), else the file's.
+        Why: on the paper's cases (ideal and realistic 1-deg rows, kalman
+        and lowpass, benchmarks/p_omega_inertia_table.py) the fit is +0.83 ..
+        +1.35 % off the plant's with u 0.57-1.05 %, so the threshold is
+        2.7-4.2 % of the file's; an exact file then stays (its |fit - file| at
+        most 0.38 of the threshold) and keeps eps_fe 0.016-0.158, where
+        "record" gives 0.136-0.242; files 3-20 % low, 10 % high or all 20 %
+        low (``scaled(0.8)``) go to the fit (eps_fe 0.12-0.30, against
+        0.48-3.67 on the file's); files 2 % low or 2-3 % high stay (0.32-0.54,
+        the fit would give 0.13-0.24; 2 % low sits at 0.95 of it): the
+        fit's bias cannot be told from such an error. A threshold of 2 u
+        alone gave a lower mean over those rows (0.230 against 0.263) but
+        the fit's bias reaches +2.4 % on realistic 0.1-deg rows (README), which
+        would move an exact file onto the fit. Diagnostics
+        ``p_omega_inertia_source`` ("file" / "record"),
+        ``p_omega_inertia_kg_m2`` (the inertia used), ``_file_kg_m2``,
+        ``_fitted_kg_m2``, ``_stderr_kg_m2``, ``_threshold_kg_m2`` (auto),
+        ``_reason`` (why the file's); settings ``p_omega_inertia`` and
+        ``p_omega_crankshaft_inertia``.
     **options
         The method's own settings (e.g. ``accel_noise``, ``meas_noise`` for
         kalman; ``bandwidth``, ``boundary_layer`` for smo). For both:
@@ -771,7 +919,8 @@ def estimate(record, params: EngineParameters, *, method: str = DEFAULT_METHOD,
         ``static_correction`` (None, default: on when the inertia was fitted;
         True / False: the left-out modes' quasi-static deflection removed
         from y before x_m = Cbar^-1 y or not, see ``_statically_corrected``).
-        P-omega is not affected: it uses ``params`` as given.
+        These change the nominal model only; P-omega's inertia is
+        ``p_omega_inertia``'s.
 
     Returns
     -------
@@ -786,6 +935,9 @@ def estimate(record, params: EngineParameters, *, method: str = DEFAULT_METHOD,
         raise ValueError(f"nominal_factor must be between 0.5 and 1.5, got {nominal_factor!r}")
     if on_divergence not in ("raise", "warn"):
         raise ValueError(f"on_divergence must be 'raise' or 'warn', got {on_divergence!r}")
+    if not isinstance(p_omega_inertia, str) or p_omega_inertia not in P_OMEGA_INERTIA:
+        raise ValueError(f"p_omega_inertia must be one of {', '.join(map(repr, P_OMEGA_INERTIA))}"
+                         f" (the crank inertia P-omega uses), got {p_omega_inertia!r}")
     spec = METHODS[method]
     t, y, p_cyl, t_load = _record_arrays(record, load, method)
     if t.size < 3:
@@ -812,9 +964,11 @@ def estimate(record, params: EngineParameters, *, method: str = DEFAULT_METHOD,
     # busy 2-core machine (measured: 23 ms a triangular solve)
     with threadpool_limits(limits=1, user_api="blas"):
         out = spec.function(ctx, **options)
-    tab = _p_omega(params)
+    po_params, po_info = _p_omega_engine(ctx, out, p_omega_inertia)
+    tab = _p_omega(params) if po_params is params else _p_omega_refitted(params, po_params)
     tfe = np.asarray(tab(out.theta, out.theta_dot, out.theta_ddot, ctx.p_gas, ctx.t_load))
     diag = dict(out.diagnostics)
+    diag.update(po_info)
     problems = [str(f) for f in data_errors] + _check_health(out.theta, out.theta_dot, ctx,
                                                              diag)
     diag["data_findings"] = [str(f) for f in data_findings]
@@ -824,6 +978,8 @@ def estimate(record, params: EngineParameters, *, method: str = DEFAULT_METHOD,
     cycles = cycle_table(out.theta, t, tfe, params.displacement) if not diverged else \
         cycle_table(np.zeros(0), np.zeros(0), np.zeros(0), params.displacement)
     settings = {"method": method, "nominal_factor": float(nominal_factor),
+                "p_omega_inertia": p_omega_inertia,
+                "p_omega_crankshaft_inertia": po_info["p_omega_inertia_kg_m2"],
                 "options": {k: _plain(v) for k, v in options.items()},
                 "method_settings": {k: _plain(v) for k, v in out.settings.items()},
                 "record": {"source": str(getattr(record, "source", "")), "rows": int(t.size),
