@@ -457,6 +457,39 @@ P_OMEGA_AUTO_REL = 0.015
 P_OMEGA_AUTO_K = 2.0
 
 
+def _auto_threshold(i_file: float, stderr: float) -> float:
+    """How far (kg m^2) the record's fit must lie from the file's crank inertia
+    ``i_file`` for "auto" to take it (and for "file" to warn): P_OMEGA_AUTO_REL of
+    the file's plus P_OMEGA_AUTO_K times the fit's standard uncertainty."""
+    return P_OMEGA_AUTO_REL * i_file + P_OMEGA_AUTO_K * stderr
+
+
+def _warn_if_the_fit_disagrees(ctx: _Context, out: _MethodOutput, info: dict) -> None:
+    """With ``p_omega_inertia="file"``: where the method fitted its nominal model's
+    crank inertia to the record at nominal factor 1 (kalman, smo; no fit is made
+    for this alone) and the fit lies further from the file's than "auto"'s
+    threshold, say so (an EstimationWarning; ``p_omega_inertia_fitted_kg_m2``,
+    ``_threshold_kg_m2``, ``_reason`` in the diagnostics): the file's inertia is
+    then likely wrong, and P-omega's friction with it by (I_file - I_fit)
+    theta_ddot (eps_fe 0.9-3.7 for files 5-20 % off, README)."""
+    cal = out.inertia_fit if ctx.nominal_factor == 1.0 else None
+    if not cal or cal.get("inertia_source") != "record":
+        return
+    i_file = ctx.params.crankshaft_inertia
+    fit, u = float(cal["inertia_fitted_kg_m2"]), float(cal["inertia_stderr_kg_m2"])
+    thr = _auto_threshold(i_file, u)
+    if abs(fit - i_file) <= thr:
+        return
+    reason = (f"the record's crank-inertia fit {fit:.5g} kg m^2 differs from the engine "
+              f"file's {i_file:.5g} by {100 * (fit / i_file - 1):+.1f} %, more than the "
+              f"{100 * thr / i_file:.1f} % the fit's bias and uncertainty explain")
+    info.update({"p_omega_inertia_fitted_kg_m2": fit, "p_omega_inertia_stderr_kg_m2": u,
+                 "p_omega_inertia_threshold_kg_m2": thr, "p_omega_inertia_reason": reason})
+    warnings.warn(f"estimate: {reason}; P-omega runs on the file's (p_omega_inertia='file'): "
+                  "p_omega_inertia='auto' takes the fit, `crank-slider calibrate` corrects "
+                  "the file", EstimationWarning, stacklevel=4)
+
+
 def _p_omega_engine(ctx: _Context, out: _MethodOutput, choice: str
                     ) -> tuple[EngineParameters, dict]:
     """The engine the P-omega step runs on (``params``, or ``params`` with the
@@ -473,8 +506,9 @@ def _p_omega_engine(ctx: _Context, out: _MethodOutput, choice: str
     i_file = ctx.params.crankshaft_inertia
     info: dict = {"p_omega_inertia_file_kg_m2": i_file}
     if choice == "file":
-        return ctx.params, {"p_omega_inertia_source": "file", "p_omega_inertia_kg_m2": i_file,
-                            **info}
+        info.update({"p_omega_inertia_source": "file", "p_omega_inertia_kg_m2": i_file})
+        _warn_if_the_fit_disagrees(ctx, out, info)
+        return ctx.params, info
     from .calibrate import CalibrationError, with_crankshaft_inertia
 
     cal = out.inertia_fit if ctx.nominal_factor == 1.0 else None
@@ -498,7 +532,7 @@ def _p_omega_engine(ctx: _Context, out: _MethodOutput, choice: str
     if fit is not None:
         info["p_omega_inertia_fitted_kg_m2"] = float(fit)
         if choice == "auto":
-            thr = P_OMEGA_AUTO_REL * i_file + P_OMEGA_AUTO_K * float(stderr)
+            thr = _auto_threshold(i_file, float(stderr))
             info["p_omega_inertia_threshold_kg_m2"] = thr
             if abs(fit - i_file) <= thr:
                 reason = (f"the fit {fit:.5g} kg m^2 is within the threshold {thr:.3g} kg m^2 "
@@ -877,7 +911,12 @@ def estimate(record, params: EngineParameters, *, method: str = DEFAULT_METHOD,
     p_omega_inertia : {"file", "record", "auto"}
         The crankshaft inertia (kg m^2) of the P-omega step (eq. 30), for
         every method. ``"file"`` (default): ``params`` as given, the
-        estimate as it was before this option. ``"record"``: ``params`` with
+        estimate as it was before this option; where kalman or smo fitted
+        their nominal model to the record (``inertia="record"``, nominal
+        factor 1) and that fit lies beyond "auto"'s threshold from the
+        file's, an :class:`EstimationWarning` says so (the file's inertia is
+        then likely wrong; diagnostics ``p_omega_inertia_fitted_kg_m2``,
+        ``_threshold_kg_m2``, ``_reason``). ``"record"``: ``params`` with
         its crankshaft inertia replaced by the record's own fit
         (:func:`_inertia_from_record` on the record and ``params`` at nominal
         factor 1, the file's own rod and piston; put in by the flywheel's

@@ -52,17 +52,34 @@ def bench():
     return acquire(sim, st, gas="default", load=31.0, cycles=2, plant=plant)
 
 
-def _run(rec, truth, params, method, opt, **kw):
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", EstimationWarning)  # none expected here
+def _run(rec, truth, params, method, opt, *, warns: bool = False, **kw):
+    """eps_fe and the estimate; ``warns``: the one EstimationWarning expected is the
+    "file" option's word that the record's fit disagrees with the file."""
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always", EstimationWarning)
         res = estimate(rec, params, method=method, p_omega_inertia=opt, **kw)
+    msgs = [str(w.message) for w in seen if issubclass(w.category, EstimationWarning)]
+    if warns:
+        assert len(msgs) == 1 and "differs from the engine file's" in msgs[0], msgs
+        assert "p_omega_inertia='auto' takes the fit" in msgs[0]
+    else:
+        assert not msgs, msgs  # none expected here
     return compare(res, truth, P0)["eps_fe"], res
 
 
 @pytest.mark.parametrize("method", ["kalman", "lowpass"])
 def test_a_20_percent_low_file_is_rescued_by_the_record_fit(bench, method):
     rec, truth = bench
-    e_file, r_file = _run(rec, truth, LOW, method, "file")
+    # "file" keeps the file's inertia; where the method fitted its own nominal model
+    # to the record (kalman at nominal factor 1) it warns that the fit disagrees
+    e_file, r_file = _run(rec, truth, LOW, method, "file", warns=method == "kalman")
+    if method == "kalman":
+        d = r_file.diagnostics
+        assert d["p_omega_inertia_source"] == "file"
+        assert d["p_omega_inertia_kg_m2"] == LOW.crankshaft_inertia
+        assert abs(d["p_omega_inertia_fitted_kg_m2"] - LOW.crankshaft_inertia) > d[
+            "p_omega_inertia_threshold_kg_m2"]
+        assert "+2" in d["p_omega_inertia_reason"]  # fit / file - 1 ~ +26 %
     e_rec, r_rec = _run(rec, truth, LOW, method, "record")
     e_auto, r_auto = _run(rec, truth, LOW, method, "auto")
     # measured (kalman / lowpass): file 3.25 / 3.20, record 0.208 / 0.222: the
