@@ -304,13 +304,15 @@ def design_gains(model: NominalModel, *, bandwidth: float = 2.0e4, eta=(1e-3, 1e
         term; the rest, ~20 rad/s^2, is 5 N m of friction error).
         eps_fe measured over the last cycle of four (20 %-low nominal,
         0.5 % structural damping) for bandwidth 1e4 / 1.5e4 / 2e4 / 2.5e4 /
-        3e4 rad/s:
+        3e4 rad/s (decoupled: ``benchmarks/case_sensitivity.py``, re-measured
+        on the corrected crank of issue 12; robust: measured before that fix,
+        not re-measured):
 
         ========  =======================================  ======================
         case      decoupled                                robust
         ========  =======================================  ======================
-        1         0.100 / 0.073 / 0.081 / 0.110 / 0.153    0.127 / 0.183 / 0.143
-        2         0.228 / 0.145 / 0.117 / 0.123 / 0.152    0.298 / 0.424 / 0.665
+        1         0.103 / 0.075 / 0.083 / 0.111 / 0.155    0.127 / 0.183 / 0.143
+        2         0.235 / 0.150 / 0.123 / 0.128 / 0.158    0.298 / 0.424 / 0.665
         ========  =======================================  ======================
 
         Decoupled gave the same figures at 2 % damping; robust did not
