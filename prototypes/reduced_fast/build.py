@@ -68,7 +68,7 @@ class FastModel(NamedTuple):
     st0: np.ndarray         # (5,)       station angles relative to z0 at zc = 0 (rad)
     st1: np.ndarray         # (5, 7)
     st2: np.ndarray         # (5, 7, 7)
-    ints: np.ndarray        # (4,) int: tail piston joint, crank column, 0, 0
+    ints: np.ndarray        # (4,) int: tail piston joint, crank column, Mc1 != 0, 0
     H00: np.ndarray         # (7, 7)     d2 Mc[0, 0] / d zc2: the crank inertia to second
     #                         order (its centrifugal stiffness on the modes; the other
     #                         entries multiply elastic rates and stay first order)
@@ -181,7 +181,8 @@ def build(plant):
                    np.array([1, 2, 3, 4, 5, 6, 9, 10, 11], dtype=np.int64),
                    np.concatenate([px0, jx0]), np.concatenate([px1, jx1]),
                    np.concatenate([px2, jx2]), sa0, sa1, sa2,
-                   np.array([14, int(CU[0]), 0, 0], dtype=np.int64), H00[0], z_, z_, z_, z_)
+                   np.array([14, int(CU[0]), int(np.any(Mc1 != 0.0)), 0], dtype=np.int64),
+                   H00[0], z_, z_, z_, z_)
     c = np.ascontiguousarray
     fm = fm._replace(X2=c(fm.xi2.reshape(-1, 7)), ST2=c(fm.st2.reshape(-1, 7)),
                      M1a=c(Mc1.reshape(-1, 8)), M1b=c(Mc1.reshape(7, -1)))

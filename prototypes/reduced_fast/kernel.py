@@ -435,20 +435,23 @@ def fast_rhs(fm, tr, w, hj, consts, gas, fo, tau, zdd, lam, q, v, qb, zc, u, Mu,
     for i in range(ncu):
         u[i] = y[nr + CU[i]]
         cor[i] = 0.0
-    M1a = fm_M1a
-    for ki in range(nci * ncu):
-        s = 0.0
-        for j in range(ncu):
-            s += M1a[ki, j] * u[j]
-        Mu[ki] = s
-    for k in range(nci):
-        zdk = zcd[k]
-        quad = 0.0
-        for i in range(ncu):
-            m = Mu[k * ncu + i]
-            cor[i] += zdk * m
-            quad += u[i] * m
-        cor[fm_cu_of_ci[k]] -= 0.5 * quad
+    # (measured: Mc1 = 0 for this basis, the modes are odd under the throw plane's
+    # reflection; the general first-order terms are skipped then)
+    if fm_ints[2] != 0:
+        M1a = fm_M1a
+        for ki in range(nci * ncu):
+            s = 0.0
+            for j in range(ncu):
+                s += M1a[ki, j] * u[j]
+            Mu[ki] = s
+        for k in range(nci):
+            zdk = zcd[k]
+            quad = 0.0
+            for i in range(ncu):
+                m = Mu[k * ncu + i]
+                cor[i] += zdk * m
+                quad += u[i] * m
+            cor[fm_cu_of_ci[k]] -= 0.5 * quad
     # Mc[0, 0] second order: 1/2 zc H00 zc; its Coriolis terms with u[0] = z0_dot
     q00 = 0.0
     cor0 = 0.0
@@ -464,10 +467,11 @@ def fast_rhs(fm, tr, w, hj, consts, gas, fo, tau, zdd, lam, q, v, qb, zc, u, Mu,
     Mc0 = fm_Mc0
     for ij in range(ncu * ncu):
         mcl[ij] = Mc0[ij // ncu, ij % ncu]
-    for k in range(nci):
-        zk = zc[k]
-        for ij in range(ncu * ncu):
-            mcl[ij] += zk * M1b[k, ij]
+    if fm_ints[2] != 0:
+        for k in range(nci):
+            zk = zc[k]
+            for ij in range(ncu * ncu):
+                mcl[ij] += zk * M1b[k, ij]
     mcl[0] += q00
     for i in range(ncu):
         ci = CU[i]
