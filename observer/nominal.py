@@ -88,6 +88,16 @@ def _stacked_coefficients(tables) -> np.ndarray:
     return np.ascontiguousarray(np.hstack([t.coefficients for t in tables]))
 
 
+def _given_rigid_tables(tables, min_n: int) -> np.ndarray:
+    """A copy of given :func:`_rigid_tables` (J_s = J - I_crank, J_s', lever,
+    gravity; shape (4, n)), checked: n >= ``min_n`` angles over a revolution."""
+    tab = np.array(tables, dtype=float, copy=True)
+    if tab.ndim != 2 or tab.shape[0] != 4 or tab.shape[1] < min_n:
+        raise ValueError(f"tables must be (4, n >= {min_n}) (J_s = J - I_crank, J_s', lever, "
+                         f"gravity), got shape {tab.shape}")
+    return tab
+
+
 def _rigid_tables(rigid: CrankSlider, n: int):
     """J_s, J_s', gas lever dx/dphi, gravity torque at n angles over a revolution."""
     col = list(rigid.independent).index(rigid.i_crank)
@@ -188,10 +198,7 @@ class NominalModel:
         if tables is None:
             tab = _rigid_tables(rigid, n_table)
         else:
-            tab = np.array(tables, dtype=float, copy=True)
-            if tab.ndim != 2 or tab.shape[0] != 4 or tab.shape[1] < 8:
-                raise ValueError(f"tables must be (4, n) (J_s, J_s', lever, gravity), got shape "
-                                 f"{tab.shape}")
+            tab = _given_rigid_tables(tables, 8)
         self.rigid_tables = tab
         self._js, self._djs, self._lever, self._grav = (PeriodicTable(t) for t in tab)
         self.i_crank = params.crankshaft_inertia

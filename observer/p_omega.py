@@ -27,7 +27,13 @@ import math
 
 import numpy as np
 
-from .nominal import TWO_PI, PeriodicTable, _rigid_tables, _stacked_coefficients
+from .nominal import (
+    TWO_PI,
+    PeriodicTable,
+    _given_rigid_tables,
+    _rigid_tables,
+    _stacked_coefficients,
+)
 
 __all__ = ["p_omega_friction", "gas_torque", "TabulatedPOmega"]
 
@@ -151,10 +157,7 @@ class TabulatedPOmega:
             n = int(n)
             tab = _rigid_tables(rigid_plant, n)
         else:
-            tab = np.array(tables, dtype=float, copy=True)
-            if tab.ndim != 2 or tab.shape[0] != 4 or tab.shape[1] < 16:
-                raise ValueError(f"tables must be (4, n >= 16) (J - I_crank, J', lever, "
-                                 f"gravity), got shape {tab.shape}")
+            tab = _given_rigid_tables(tables, 16)
             n = tab.shape[1]
         self.rigid_tables = tab
         j = tab[0] + rigid_plant.params.crankshaft_inertia
