@@ -265,14 +265,18 @@ def _one_blas_thread(fn):
     small dot products). A second OpenBLAS thread doubled the signals' cost on 2 loaded
     cores and, taken by the start's algebra, spun ~60 ms into the loop (a second core's
     CPU, 0.13 s of a 0.72 s cycle); one limit for the call replaces the three the
-    phases took each. The limit is process-wide (threadpoolctl): threaded callers share
-    it."""
+    phases took each. The limit is process-wide (threadpoolctl) and, with the OpenBLAS
+    that numpy and scipy ship here, does not show in a call made from another thread
+    than the main one (measured: 2 threads reported inside it): threaded callers should
+    pin BLAS themselves (``threadpoolctl.threadpool_limits(1)``)."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         with _blas_controller().limit(limits=1, user_api="blas"):
             return fn(*args, **kwargs)
 
+    # functools.wraps leaves the keyword-only defaults behind: callers read them
+    wrapper.__kwdefaults__ = fn.__kwdefaults__
     return wrapper
 
 

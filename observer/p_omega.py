@@ -37,6 +37,9 @@ from .nominal import (
 
 __all__ = ["p_omega_friction", "gas_torque", "TabulatedPOmega"]
 
+#: angles of the rigid tables over a revolution when none are given (0.125 deg)
+DEFAULT_TABLE_N = 2880
+
 _NAMES = ("theta", "theta_dot", "theta_ddot", "p_gas", "t_load")
 _SCALARS = (float, int)  # np.float64 is a float
 
@@ -122,8 +125,9 @@ class TabulatedPOmega:
     rigid_plant : crank_slider.CrankSlider
         The rigid plant of the engine (``elastic=False``), as for
         :func:`p_omega_friction`.
-    n : int
-        Table points over a revolution (2880: 0.125 deg). The tables are
+    n : int, optional
+        Table points over a revolution (default :data:`DEFAULT_TABLE_N`, 2880:
+        0.125 deg); not with ``tables``. The tables are
         periodic cubic splines of J (the crank's own inertia included), J',
         the gas lever dx/dtheta and the gravity torque, from the Pinocchio
         plant at the grid points (``observer.nominal._rigid_tables``).
@@ -134,7 +138,7 @@ class TabulatedPOmega:
         piston and geometry, e.g. an engine that differs by the flywheel
         alone (the flywheel's inertia is not in them and it has no gravity
         torque; as :class:`observer.nominal.NominalModel`'s ``tables``).
-        ``n`` is then the tables' own.
+        ``n`` is then the tables' own (giving both is an error).
 
     Attributes
     ----------
@@ -149,9 +153,13 @@ class TabulatedPOmega:
     a fast scalar path; arrays broadcast together, vectorised.
     """
 
-    def __init__(self, rigid_plant, n: int = 2880, *, tables: np.ndarray | None = None) -> None:
+    def __init__(self, rigid_plant, n: int | None = None, *,
+                 tables: np.ndarray | None = None) -> None:
         _check_rigid(rigid_plant, "TabulatedPOmega")
+        if tables is not None and n is not None:
+            raise ValueError("give n or tables, not both (the tables' columns are the angles)")
         if tables is None:
+            n = DEFAULT_TABLE_N if n is None else n
             if int(n) != n or n < 16:
                 raise ValueError(f"n must be an integer >= 16, got {n!r}")
             n = int(n)

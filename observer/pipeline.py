@@ -450,7 +450,7 @@ P_OMEGA_INERTIA = ("file", "record", "auto")
 #: "auto" takes the fit when |fit - file| > P_OMEGA_AUTO_REL * file + P_OMEGA_AUTO_K * u,
 #: u the fit's standard uncertainty (:func:`observer.calibrate._inertia_uncertainty`,
 #: 0.6-1.0 % of it on the paper's cases): the largest bias of the fit measured on an
-#: exact file (+0.75 .. +1.41 %: the friction's ripple in phase with theta_ddot; the
+#: exact file (+0.83 .. +1.35 %: the friction's ripple in phase with theta_ddot; the
 #: paper's cases, ideal and realistic 1-deg rows, benchmarks/p_omega_inertia_table.py)
 #: rounded up, plus two uncertainties. estimate's docstring has the measurement.
 P_OMEGA_AUTO_REL = 0.015
@@ -471,7 +471,7 @@ def _warn_if_the_fit_disagrees(ctx: _Context, out: _MethodOutput, info: dict) ->
     threshold, say so (an EstimationWarning; ``p_omega_inertia_fitted_kg_m2``,
     ``_threshold_kg_m2``, ``_reason`` in the diagnostics): the file's inertia is
     then likely wrong, and P-omega's friction with it by (I_file - I_fit)
-    theta_ddot (eps_fe 0.9-3.7 for files 5-20 % off, README)."""
+    theta_ddot (eps_fe 0.8-3.7 for files 5-20 % off, README)."""
     cal = out.inertia_fit if ctx.nominal_factor == 1.0 else None
     if not cal or cal.get("inertia_source") != "record":
         return
@@ -512,6 +512,9 @@ def _p_omega_engine(ctx: _Context, out: _MethodOutput, choice: str
     from .calibrate import CalibrationError, with_crankshaft_inertia
 
     cal = out.inertia_fit if ctx.nominal_factor == 1.0 else None
+    # a refused fit reused from the method was already reported by it (_calibrated's
+    # EstimationWarning): the reason goes to the diagnostics, not into a second warning
+    reported = cal is not None
     if cal is None:
         missing = [c for c in ("y1", "y2", "y3") if c not in ctx.y]
         if missing:
@@ -528,7 +531,7 @@ def _p_omega_engine(ctx: _Context, out: _MethodOutput, choice: str
     stderr = cal.get("inertia_stderr_kg_m2")
     if stderr is not None:
         info["p_omega_inertia_stderr_kg_m2"] = float(stderr)
-    reason, warn = cal.get("inertia_not_fitted"), fit is None
+    reason, warn = cal.get("inertia_not_fitted"), fit is None and not reported
     if fit is not None:
         info["p_omega_inertia_fitted_kg_m2"] = float(fit)
         if choice == "auto":
@@ -1003,7 +1006,9 @@ def estimate(record, params: EngineParameters, *, method: str = DEFAULT_METHOD,
     # busy 2-core machine (measured: 23 ms a triangular solve)
     with threadpool_limits(limits=1, user_api="blas"):
         out = spec.function(ctx, **options)
-    po_params, po_info = _p_omega_engine(ctx, out, p_omega_inertia)
+        # the P-omega step's fit (and its factor-1 nominal model) too: the same BLAS
+        # thread as the method's own fit, so a reused and a fresh fit agree to the bit
+        po_params, po_info = _p_omega_engine(ctx, out, p_omega_inertia)
     tab = _p_omega(params) if po_params is params else _p_omega_refitted(params, po_params)
     tfe = np.asarray(tab(out.theta, out.theta_dot, out.theta_ddot, ctx.p_gas, ctx.t_load))
     diag = dict(out.diagnostics)

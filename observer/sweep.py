@@ -767,7 +767,7 @@ def _compute(task: SweepTask, key: str) -> list[dict[str, Any]]:
     return [{c: row[c] for c in COLUMNS} for row in rows]
 
 
-_NO_ESTIMATE = {"inertia_source": "", "inertia_kg_m2": math.nan, "inertia_not_fitted": ""}
+_NO_ESTIMATE = dict(zip(INERTIA_COLUMNS, ("", math.nan, ""), strict=True))
 
 
 def _inertia_of(res) -> dict[str, Any]:
@@ -844,7 +844,7 @@ def collect(out: str | os.PathLike[str], tasks: list[SweepTask]):
     import pandas as pd
 
     rows = []
-    old = {"inertia_source": NOT_RECORDED, "inertia_kg_m2": math.nan, "inertia_not_fitted": ""}
+    old = dict(zip(INERTIA_COLUMNS, (NOT_RECORDED, math.nan, ""), strict=True))
     for t in tasks:
         doc = json.loads((Path(out) / TASKS_DIR / f"{task_key(t)}.json").read_text("utf-8"))
         # rows stored before the inertia columns existed (same package version, so the

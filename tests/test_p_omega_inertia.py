@@ -17,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import io
 import math
+import re
 import tomllib
 import warnings
 
@@ -79,7 +80,9 @@ def test_a_20_percent_low_file_is_rescued_by_the_record_fit(bench, method):
         assert d["p_omega_inertia_kg_m2"] == LOW.crankshaft_inertia
         assert abs(d["p_omega_inertia_fitted_kg_m2"] - LOW.crankshaft_inertia) > d[
             "p_omega_inertia_threshold_kg_m2"]
-        assert "+2" in d["p_omega_inertia_reason"]  # fit / file - 1 ~ +26 %
+        # the reason states the difference, fit / file - 1 = +26 % here (0.26 / 0.2058)
+        pct = float(re.search(r"by ([+-][0-9.]+) %", d["p_omega_inertia_reason"]).group(1))
+        assert 20.0 < pct < 32.0, d["p_omega_inertia_reason"]
     e_rec, r_rec = _run(rec, truth, LOW, method, "record")
     e_auto, r_auto = _run(rec, truth, LOW, method, "auto")
     # measured (kalman / lowpass): file 3.25 / 3.20, record 0.208 / 0.222: the
@@ -116,7 +119,9 @@ def test_a_20_percent_low_file_is_rescued_by_the_record_fit(bench, method):
     # whole N m)
     assert np.array_equal(r_rec.theta_ddot, r_file.theta_ddot)
     lhs = r_rec.T_fe - r_file.T_fe
-    rhs = (fit - 0.8 * I_TRUE) * r_file.theta_ddot
+    # the inertias P-omega used, as each estimate reports them
+    used = d["p_omega_inertia_kg_m2"] - r_file.diagnostics["p_omega_inertia_kg_m2"]
+    rhs = used * r_file.theta_ddot
     assert np.max(np.abs(lhs - rhs)) <= 1e-9 * np.max(np.abs(fit * r_file.theta_ddot))
 
 
@@ -194,6 +199,14 @@ def test_no_fit_keeps_the_file_with_a_reason_and_a_warning(bench):
         res = estimate(short, LOW, method="lowpass", p_omega_inertia="record")
     assert res.diagnostics["p_omega_inertia_source"] == "file"
     assert np.array_equal(res.T_fe, estimate(short, LOW, method="lowpass").T_fe)
+    # kalman refuses the same fit for its nominal model and says so; the P-omega step
+    # reuses that refusal without a second warning for the same cause
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always", EstimationWarning)
+        res = estimate(short, LOW, method="kalman", p_omega_inertia="record")
+    msgs = [str(w.message) for w in seen if issubclass(w.category, EstimationWarning)]
+    assert len(msgs) == 1 and "crank inertia not fitted" in msgs[0], msgs
+    assert "cycles or more" in res.diagnostics["p_omega_inertia_reason"]
     assert base.diagnostics["p_omega_inertia_source"] == "file"
 
 
@@ -220,7 +233,14 @@ def test_refitted_tables_equal_a_fresh_evaluation():
     assert np.all(np.abs(reused.rigid_tables - fresh.rigid_tables) <= 1e-10 * scale)
     assert reused.params.crankshaft_inertia == pytest.approx(1.3 * I_TRUE, rel=1e-9)
     args = (1.0, 150.0, -800.0, 3e6, 31.0)
-    assert reused(*args) == pytest.approx(fresh(*args), rel=1e-12)
+    # eq. 30 at one state from the four tables (J theta_dd, J' theta_d^2 / 2, the gas
+    # force through the lever, gravity), each within 1e-10 of its largest value: the
+    # friction within 1e-10 of the sum of those terms' sizes (the flywheel's part of J
+    # is the same in both)
+    th, thd, thdd, pg, tl = args
+    terms = (scale[0, 0] * abs(thdd) + scale[1, 0] * thd**2 / 2
+             + scale[2, 0] * pg * p.piston_area + scale[3, 0])
+    assert abs(reused(*args) - fresh(*args)) <= 1e-10 * terms
 
 
 def test_command_line_flag(bench, tmp_path):

@@ -387,16 +387,28 @@ def _blas_threads() -> list[int]:
     return [d["num_threads"] for d in threadpool_info() if d["user_api"] == "blas"]
 
 
-def test_one_blas_thread_for_the_whole_call_and_restored_after(rigid):
-    # simulate and evaluate_signals hold one BLAS thread for the whole call (the
-    # start, the loop and the signals: a user load function is called in each) and
-    # give the caller's setting back afterwards; the caller asks for 2 threads here
-    # so that a missing limit shows as 2 inside
+def test_one_blas_thread_for_the_whole_call_and_restored_after(rigid, monkeypatch):
+    # simulate and evaluate_signals hold one BLAS thread for the whole call: the start
+    # (its initial-deflection solve, watched by a spy), the loop and the signals (a user
+    # load function is called in both); they give the caller's setting back afterwards.
+    # The caller asks for 2 threads here so that a missing limit shows as 2 inside
+    import importlib
+
     from threadpoolctl import threadpool_limits
 
     from crank_slider.simulate import evaluate_signals
 
-    seen = []
+    # the module (the package's own name ``simulate`` is the function)
+    sim_mod = importlib.import_module("crank_slider.simulate")
+
+    seen, at_start = [], []
+    start = sim_mod.initial_deflection
+
+    def spy(*args, **kwargs):
+        at_start.append(max(_blas_threads()))
+        return start(*args, **kwargs)
+
+    monkeypatch.setattr(sim_mod, "initial_deflection", spy)
 
     def load(t):
         seen.append(max(_blas_threads()))
@@ -404,11 +416,16 @@ def test_one_blas_thread_for_the_whole_call_and_restored_after(rigid):
 
     with threadpool_limits(limits=2, user_api="blas"):
         before = _blas_threads()
-        assert before and max(before) == 2  # the machine's BLAS can run 2 threads
+        if max(before) < 2:  # pragma: no cover - a one-thread BLAS build
+            pytest.skip("this BLAS runs one thread only: no limit to observe")
         r = simulate(rigid, (0.0, math.radians(60.0) / W), theta_dot0=W, load=load)
         assert r.success
         n_run = len(seen)
         evaluate_signals(rigid, r.t, r.q, r.v, load=load)
         assert _blas_threads() == before
+    assert at_start == [1]
     assert n_run > 60 and len(seen) > n_run  # called in the loop and by the signals
     assert set(seen) == {1}
+    # keyword defaults stay readable through the decorator
+    assert simulate.__kwdefaults__["start"] == "stiff-static"
+
