@@ -14,8 +14,6 @@ nominal factor 1 (the file is the user's description of the engine).
 
 from __future__ import annotations
 
-import contextlib
-import io
 import math
 import re
 import tomllib
@@ -244,20 +242,15 @@ def test_refitted_tables_equal_a_fresh_evaluation():
 
 
 def test_command_line_flag(bench, tmp_path):
-    from observer import cli
+    from tests.test_cli_bench import in_process
 
     rec, _ = bench
     rec.to_csv(tmp_path / "bench.csv")
     LOW.to_toml(tmp_path / "low.toml")
 
     def run(*args):
-        err, out = io.StringIO(), io.StringIO()
-        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
-            try:
-                code = cli.main(list(args))
-            except SystemExit as exc:  # argparse
-                code = exc.code
-        return code, err.getvalue()
+        code, _, err = in_process(*args)
+        return code, err
 
     common = (str(tmp_path / "bench.csv"), "--params", str(tmp_path / "low.toml"),
               "--method", "lowpass", "--quiet")
