@@ -161,8 +161,6 @@ SETTING_COLUMNS = ("rows", "row_deg", "lines", "quadrature", "clock_hz", "gradua
                    "angle_noise_rad", "twist_noise_rad", "pressure_phase_deg",
                    "pressure_offset_bar", "pressure_noise_bar", "load_ripple",
                    "load_ripple_order")
-#: Columns of the sweep table, in order: the point's fields, the condition's name and
-#: settings, seed, nominal factor, description error, method, then the results.
 #: The crank inertia an estimate's nominal model used (observer.studies' method table has
 #: the same three): ``inertia_source`` "record" (fitted to the record) or "file" (the
 #: engine file's; the methods without a nominal model too), ``inertia_kg_m2`` (NaN for
@@ -171,6 +169,8 @@ SETTING_COLUMNS = ("rows", "row_deg", "lines", "quadrature", "clock_hz", "gradua
 #: before these columns existed reads as :data:`NOT_RECORDED` / NaN / "".
 INERTIA_COLUMNS = ("inertia_source", "inertia_kg_m2", "inertia_not_fitted")
 NOT_RECORDED = "not recorded"
+#: Columns of the sweep table, in order: the point's fields, the condition's name and
+#: settings, seed, nominal factor, description error, method, then the results.
 COLUMNS = ("point", "rpm", "load", "cycles", "plant", "condition", *SETTING_COLUMNS, "seed",
            "nominal_factor", "description_error", "method", "eps_fe", "eps_fc", "fmep",
            "fmep_T_fa", "wall_s", "diverged", *INERTIA_COLUMNS, "error", "task")
