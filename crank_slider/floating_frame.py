@@ -290,7 +290,7 @@ def _tail_tree(plant, CI, CU, R_pin0, jid):
     massive = ((mass != 0) | np.any(inertia != 0, axis=(1, 2))).astype(np.int64)
     pl_eye = np.array([np.array_equal(r, I3) for r in pl_R], dtype=np.int64)
     ax_k = np.array([int(np.argmax(np.abs(a))) for a in axis], dtype=np.int64)
-    ax_sign = np.array([a[k] for a, k in zip(axis, ax_k)])
+    ax_sign = np.array([a[k] for a, k in zip(axis, ax_k, strict=True)])
     c = np.ascontiguousarray
     return tk.TreeArrays(parent, kind, c(axis), c(pl_R), c(pl_p), pl_eye, ax_k, ax_sign, mass,
                          c(com), c(inertia), massive, c(Tt), tnz, tnz_n, act, act_n, act_par,
