@@ -17,15 +17,37 @@ of the packages it depends on (:func:`register_package`; this package
 registers itself). Any edit there invalidates every entry of the
 package (one recompilation of every kernel after an edit: minutes of CPU for
 the full plant's, see README Speed; none otherwise).
+
+That compilation is silent in numba: a first run after an install or an edit
+looks hung for minutes. :func:`import_numba` also registers a listener on
+numba's ``numba:compile`` event (fired only when a function is compiled, not
+when it is loaded from the cache) that warns once per process, with
+:class:`KernelCompileNotice`, the first time a function of a registered
+package is compiled.
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
+import warnings
 from pathlib import Path
 
-__all__ = ["register_package", "import_numba", "package_stamp"]
+__all__ = ["register_package", "import_numba", "package_stamp", "KernelCompileNotice"]
+
+
+class KernelCompileNotice(UserWarning):
+    """The numba kernels are being compiled (the first run after an install or an
+    edit of the package's sources): minutes of CPU once, loaded from the disk cache
+    afterwards. Silence it with ``warnings.simplefilter("ignore", KernelCompileNotice)``."""
+
+
+#: measured on this project's 2-core reference machine (README Speed): the rigid
+#: plant's kernels ~1.5 min, the reduced plant's ~0.5 min more, the full lumped
+#: plant's ~3 min more, the observer's ~1 min
+COMPILE_NOTICE = ("compiling the numba kernels of {pkg} (first run after an install or an "
+                  "edit of its sources: 1-6 minutes of CPU, once; later runs load them from "
+                  "the disk cache)")
 
 # package directory -> directories whose sources make its stamp
 _PACKAGES: dict[str, tuple[str, ...]] = {}
@@ -103,6 +125,29 @@ def _locator_class():
 
 _INSTALLED: list = []
 _STAMPS: dict[tuple[str, ...], str] = {}
+_NOTIFIED: set[str] = set()
+
+
+def _compile_listener():
+    """A numba event listener warning (KernelCompileNotice) the first time in this
+    process that a function under a registered package is compiled."""
+    from numba.core import event
+
+    class CompileNotice(event.Listener):
+        def on_start(self, ev):
+            func = getattr(ev.data.get("dispatcher"), "py_func", None) if ev.data else None
+            code = getattr(func, "__code__", None)
+            pkg = _owner(code.co_filename) if code is not None else None
+            if pkg is None or _NOTIFIED:
+                return
+            _NOTIFIED.add(pkg)
+            warnings.warn(COMPILE_NOTICE.format(pkg=os.path.basename(pkg)),
+                          KernelCompileNotice, stacklevel=2)
+
+        def on_end(self, ev):
+            pass
+
+    return event, CompileNotice()
 
 
 def register_package(package_dir: str | os.PathLike, *depends_on: str | os.PathLike) -> None:
@@ -135,6 +180,11 @@ def import_numba():
             return numba
         _INSTALLED.append((impl, cls))
         impl._locator_classes.insert(0, cls)
+        try:
+            ev, listener = _compile_listener()
+            ev.register("numba:compile", listener)
+        except (ImportError, AttributeError):  # numba without its event API: no notice
+            pass
     return numba
 
 

@@ -40,20 +40,29 @@ def g(x):
 """
 
 
-def _run(root: Path) -> float:
+def _run_process(root: Path) -> subprocess.CompletedProcess:
     env = dict(os.environ, PYTHONPATH=f"{root}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
     env.pop("NUMBA_CACHE_DIR", None)  # the in-tree __pycache__ of the temporary package
-    out = subprocess.run([sys.executable, "-c", "from pkgx.a import f; print(f(1.0))"],
-                         env=env, capture_output=True, text=True, check=True, timeout=300)
-    return float(out.stdout.split()[-1])
+    env.pop("PYTHONWARNINGS", None)  # Python's default filters: a warning shows once
+    return subprocess.run([sys.executable, "-c", "from pkgx.a import f; print(f(1.0))"],
+                          env=env, capture_output=True, text=True, check=True, timeout=300)
+
+
+def _run(root: Path) -> float:
+    return float(_run_process(root).stdout.split()[-1])
+
+
+def _package(tmp_path: Path, k: str = "2.0") -> Path:
+    pkg = tmp_path / "pkgx"
+    pkg.mkdir(exist_ok=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text(textwrap.dedent(A))
+    (pkg / "b.py").write_text(textwrap.dedent(B).format(k=k))
+    return pkg
 
 
 def test_an_edit_of_a_callee_file_recompiles_its_callers(tmp_path):
-    pkg = tmp_path / "pkgx"
-    pkg.mkdir()
-    (pkg / "__init__.py").write_text("")
-    (pkg / "a.py").write_text(textwrap.dedent(A))
-    (pkg / "b.py").write_text(textwrap.dedent(B).format(k="2.0"))
+    pkg = _package(tmp_path)
     assert _run(tmp_path) == 3.0  # compiled and written to the cache
     assert list((pkg / "__pycache__").glob("a.f-*.nbi"))  # an entry exists to go stale
     (pkg / "b.py").write_text(textwrap.dedent(B).format(k="5.0"))
@@ -91,3 +100,16 @@ def test_the_stamp_sees_every_source_file(tmp_path):
     assert s1 != s0
     (tmp_path / "p" / "sub" / "y.py").rename(tmp_path / "p" / "z.py")  # same bytes, moved
     assert _numba_cache.package_stamp(d) != s1
+
+
+def test_a_compilation_says_so_once_and_a_cache_load_does_not(tmp_path):
+    # numba compiles silently: the first run after an install or an edit must say why it
+    # takes minutes (KernelCompileNotice, once per process); a run that loads every
+    # function from the disk cache must not
+    _package(tmp_path)
+    first = _run_process(tmp_path)
+    assert first.stderr.count("KernelCompileNotice") == 1, first.stderr
+    assert "compiling the numba kernels of pkgx" in first.stderr
+    second = _run_process(tmp_path)
+    assert float(second.stdout.split()[-1]) == 3.0
+    assert "KernelCompileNotice" not in second.stderr, second.stderr

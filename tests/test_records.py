@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from crank_slider import records
+from crank_slider._numba_cache import KernelCompileNotice
 from crank_slider.records import COLUMNS, BenchRecord, RecordError, TruthRecord, write_bench_pair
 
 DEG = math.pi / 180.0
@@ -385,4 +386,7 @@ def test_columns_layout():
     assert COLUMNS["y1"].units["deg"] == math.pi / 180
     with warnings.catch_warnings():
         warnings.simplefilter("error")
+        # numba's one-time word that it compiles (if this is the process's first
+        # compilation) is about the machine, not the record
+        warnings.simplefilter("ignore", KernelCompileNotice)
         synthetic()  # a good record warns about nothing
