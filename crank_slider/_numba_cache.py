@@ -141,8 +141,9 @@ def _compile_listener():
             if pkg is None or _NOTIFIED:
                 return
             _NOTIFIED.add(pkg)
-            warnings.warn(COMPILE_NOTICE.format(pkg=os.path.basename(pkg)),
-                          KernelCompileNotice, stacklevel=2)
+            # attributed to the package, not to the line of numba that fires the event
+            warnings.warn_explicit(COMPILE_NOTICE.format(pkg=os.path.basename(pkg)),
+                                   KernelCompileNotice, pkg, 0, module=os.path.basename(pkg))
 
         def on_end(self, ev):
             pass
