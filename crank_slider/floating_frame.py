@@ -66,8 +66,8 @@ from crank_slider import _pin as P
 from crank_slider import tree_kernel as tk
 from crank_slider.plant import STATIONS
 
-__all__ = ["CRANK_SMALL", "FastModel", "build", "crank_small_names", "floating_arrays",
-           "TAIL_OWN", "TAIL_JOINTS", "VIRTUAL_JOINTS"]
+__all__ = ["CRANK_SMALL", "FastModel", "build", "crank_mass_taylor", "crank_small_names",
+           "floating_arrays", "TAIL_OWN", "TAIL_JOINTS", "VIRTUAL_JOINTS"]
 
 #: the default basis' small crank coordinates (``crank_small_names`` of the default plant);
 #: kept for scripts, :func:`build` derives them from the plant's basis

@@ -336,8 +336,9 @@ def _tail_state(fm, tr, z, zd):
     return q, v
 
 
-def test_tail_tree_kinetic_energy_and_closure_points():
-    pl, fm, tr = _case("default")
+@pytest.mark.parametrize("case", ["default", "crank_modes_8", "engine_2"])
+def test_tail_tree_kinetic_energy_and_closure_points(case):
+    pl, fm, tr = _case(case)
     m = pl.model
     names = pl.basis.names
     # the full model with the crankshaft's bodies massless: the tail's kinetic energy
@@ -365,9 +366,21 @@ def test_tail_tree_kinetic_energy_and_closure_points():
         ke_full = pin.computeKineticEnergy(mt_full, df, qf, vf)
         qt, vt = _tail_state(fm, tr, z, zd)
         ke_tail = pin.computeKineticEnergy(mt, dt, qt, vt)
-        # the tail's pose and rates are the maps' to second order: relative error
-        # O(|zc|^2 |zc_dot| / |z_dot|) ~ 1e-8; 1e-7
-        assert abs(ke_tail - ke_full) < 1e-7 * ke_full, abs(ke_tail - ke_full) / ke_full
+        # the tail's rates are the maps' to second order: the velocity error is the rate of
+        # the O(zc^3) term, ~3 |zc|^2 |zc_dot| per unit lever, against the crank's
+        # |z0_dot| per unit lever; squared in the energy (x 2): 6 |zc|^2 |zc_dot| / |z0_dot|
+        # (2e-7 here); bound 10 times that ratio (measured up to 6.1 times it)
+        zm, zdm = np.max(np.abs(z[fm.CI])), np.max(np.abs(zd[fm.CI]))
+        ratio = zm ** 2 * zdm / abs(zd[names.index("crank")])
+        err = ke_tail / ke_full - 1.0
+        assert abs(err) < 10.0 * ratio, (case, err / ratio)
+        # and it is that term: halving zc (rates kept) divides it by 4 (measured 3.99-4.00)
+        zh = z.copy()
+        zh[fm.CI] /= 2
+        qh, vh = _tail_state(fm, tr, zh, zd)
+        ke_h = pin.computeKineticEnergy(mt_full, df, pl.basis.T @ zh, vf)
+        err_h = pin.computeKineticEnergy(mt, dt, qh, vh) / ke_h - 1.0
+        assert 3.5 < err / err_h < 4.5, (case, err / err_h)
         # the closure points (tail frames 0..3 = the plant's closure frames) in the world:
         # the maps' O(zc^3) residual (measured 2.3e-10 m at |zc| <= 1e-3) must stay below
         # the 1e-9 m closure residual the plant's tests accept
@@ -376,7 +389,7 @@ def test_tail_tree_kinetic_energy_and_closure_points():
         pin.updateFramePlacements(m, df)
         for k, fid in enumerate(f for pair in pl._closure_frames for f in pair):
             Mt = dt.oMi[int(tr.fr_joint[k]) + 1] * pin.SE3(tr.fr_R[k], tr.fr_p[k])
-            assert np.max(np.abs(Mt.translation - df.oMf[fid].translation)) < 1e-9, k
+            assert np.max(np.abs(Mt.translation - df.oMf[fid].translation)) < 1e-9, (case, k)
 
 
 def test_tail_contract_fields():
