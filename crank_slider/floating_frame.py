@@ -298,6 +298,12 @@ def _partition(plant):
     crank_col = int(crank_col[0])
     CI = np.array([c for c in range(T.shape[1]) if on_crank[c] and c != crank_col],
                   dtype=np.int64)
+    off = np.setdiff1d(np.arange(plant.nv), crank_dofs)
+    mixed = [names[c] for c in CI if np.any(T[off, c] != 0.0)]
+    if mixed:  # pragma: no cover - build_basis restricts the shapes to the crankshaft
+        raise ValueError(f"basis columns {mixed} move both crankshaft and tail joints: the "
+                         "floating-frame form needs crankshaft shapes restricted to the "
+                         "crankshaft")
     bad = set(range(T.shape[1])) - set(CI) - {crank_col} - set(tail_cols.values())
     if bad:  # pragma: no cover - every column acts on some joint
         raise ValueError(f"basis columns the floating-frame form cannot place: "
@@ -327,7 +333,10 @@ def crank_small_names(plant) -> tuple[str, ...]:
 
 
 def floating_arrays(plant):
-    """:func:`build` of the plant, made once per plant (~1 s) and kept on the plant object.
+    """:func:`build` of the plant, made once per plant and kept on the plant object.
+
+    A build takes 0.12 s wall (0.06 s CPU, best of 5, default plant, shared machine); a
+    hit 5 us.
 
     The arrays live in the plant's ``__dict__`` beside the exact reduced plant's
     :func:`~crank_slider.reduced_kernel.tree_arrays`: the workspace side, never the

@@ -170,8 +170,9 @@ def test_first_order_maps_match_pinocchio_jacobians(case):
 
 
 # ---------------------------------------------------------------- crank mass matrix
-def test_crank_mass_matrix_at_rest_is_the_kinetic_energy():
-    pl, fm, _ = _case("default")
+@pytest.mark.parametrize("case", list(CASES))
+def test_crank_mass_matrix_at_rest_is_the_kinetic_energy(case):
+    pl, fm, _ = _case(case)
     mc = _crank_only(pl)
     d = mc.createData()
     TU = pl.basis.T[:, fm.CU]
@@ -202,8 +203,9 @@ def _mc1_reference(mc, T, CU, CI):
     return ref
 
 
-def test_mass_matrix_first_order_is_zero_by_symmetry():
-    pl, fm, _ = _case("default")
+@pytest.mark.parametrize("case", list(CASES))
+def test_mass_matrix_first_order_is_zero_by_symmetry(case):
+    pl, fm, _ = _case(case)
     mc = _crank_only(pl, gravity=False)
     ref = _mc1_reference(mc, pl.basis.T, fm.CU, fm.CI)
     scale = np.max(np.abs(fm.Mc0))
@@ -234,11 +236,12 @@ def test_mass_matrix_first_order_of_an_asymmetric_crankshaft():
     assert _rel(Mc1, ref) < 1e-7
 
 
-def test_centrifugal_stiffness_against_rnea_derivatives():
+@pytest.mark.parametrize("case", list(CASES))
+def test_centrifugal_stiffness_against_rnea_derivatives(case):
     # reduced Lagrange: T^T rnea(q, v, 0) = Mz_dot z_dot - dKE/dz; at z_dot = e_crank the
     # first term vanishes (nothing depends on the crank angle), so the centrifugal force on
     # zc is -1/2 dMc00/dzc and its analytic derivative gives H00 = -2 T_C^T (drnea/dq) T_C
-    pl, fm, _ = _case("default")
+    pl, fm, _ = _case(case)
     mc = _crank_only(pl, gravity=False)
     d = mc.createData()
     T = pl.basis.T
@@ -252,8 +255,9 @@ def test_centrifugal_stiffness_against_rnea_derivatives():
     assert _rel(fm.H00, fm.H00.T) < 1e-12  # symmetric by construction
 
 
-def test_gravity_moment_against_centre_of_mass_jacobian():
-    pl, fm, _ = _case("default")
+@pytest.mark.parametrize("case", list(CASES))
+def test_gravity_moment_against_centre_of_mass_jacobian(case):
+    pl, fm, _ = _case(case)
     mc = _crank_only(pl)
     d = mc.createData()
     q0 = np.zeros(mc.nq)
@@ -444,4 +448,10 @@ def test_arrays_built_once_and_not_pickled():
     assert ff.floating_arrays(pl)[0] is fm and ff.floating_arrays(pl)[1] is tr
     # the plant pickles as its description: the arrays are rebuilt, never serialised
     assert b"_floating_arrays" not in pickle.dumps(pl)
-    assert "_floating_arrays" not in pickle.loads(pickle.dumps(pl)).__dict__
+    back = pickle.loads(pickle.dumps(pl))
+    assert "_floating_arrays" not in back.__dict__
+    # and rebuilt on the unpickled plant: the same model gives the same coefficients
+    # (bit for bit: the same arithmetic on the same model)
+    fm2, _ = ff.floating_arrays(back)
+    for k in fm._fields:
+        assert np.array_equal(getattr(fm2, k), getattr(fm, k)), k
