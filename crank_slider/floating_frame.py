@@ -422,8 +422,21 @@ def build(plant):
     fm : FastModel
         The crank part's and the virtual maps' coefficients (sizes from the basis).
     tail : TreeArrays
-        The tail tree (TAIL_JOINTS: 15 joints over the same nr reduced columns), see
-        :func:`_tail_tree`.
+        The tail tree: nj = len(TAIL_JOINTS) = 15 joints (rows in TAIL_JOINTS' order) over
+        the same nr reduced columns. Fields as :class:`~crank_slider.tree_kernel.TreeArrays`,
+        with these meanings specific to the tail:
+
+        * ``T`` (15, nr): unit rows of the copied joints; the virtual rows (``fm.vrow``) hold
+          1 on the CI columns, a pattern only (the kernel writes d xi / d z there);
+        * frames: the piston's and the small end's closure points (closure 1), the shell's
+          and journal 2's point (closure 2: the journal-2 virtual joints' origin), then
+          len(STATIONS) frames on the crank joint (the stations come from fm.st*);
+        * ``ints``: nj, nr, nc, the crank's tail row, the piston's tail row, 2 nc (first
+          station frame), the piston's index in ``dep``, 0;
+        * ``k_idx`` / ``k_val`` empty (the springs act through ``Kz``); ``gravity``, ``Kz``,
+          ``Cz``, ``floats``, ``dep``, ``crank_col``, ``p_theta``, ``p_modes`` (reduced
+          columns) are the exact reduced plant's; ``dep_q``, ``pth_q``, ``pm_q`` and ``T_pinv``
+          refer to the full plant's joint vector (nv), not to tail rows.
 
     Raises
     ------
@@ -488,23 +501,8 @@ def build(plant):
 
 
 def _tail_tree(plant, CI, crank_col, tail_cols, R_pin0, j_pin, bend_j):
-    """TreeArrays of the tail: joints TAIL_JOINTS over the plant's nr reduced columns.
-
-    Fields as :class:`~crank_slider.tree_kernel.TreeArrays` with nj = 15 and these
-    meanings specific to the tail:
-
-    * ``T`` (15, nr): unit rows of the copied joints; the virtual rows (``fm.vrow``) hold
-      1 on the CI columns, a pattern only (the kernel writes d xi / d z there);
-    * frames: the piston's and the small end's closure points (closure 1), the shell's
-      and journal 2's point (closure 2: the journal-2 virtual joints' origin), then
-      len(STATIONS) frames on the crank joint (the stations come from fm.st*);
-    * ``ints``: nj, nr, nc, the crank's tail row, the piston's tail row, 2 nc (first
-      station frame), the piston's index in ``dep``, 0;
-    * ``k_idx`` / ``k_val`` empty (the springs act through ``Kz``); ``gravity``, ``Kz``,
-      ``Cz``, ``floats``, ``dep``, ``crank_col``, ``p_theta``, ``p_modes`` (reduced
-      columns) are the exact reduced plant's; ``dep_q``, ``pth_q``, ``pm_q`` and ``T_pinv``
-      refer to the full plant's joint vector (nv), not to tail rows.
-    """
+    """TreeArrays of the tail (TAIL_JOINTS over the plant's nr reduced columns; the
+    fields' tail-specific meanings are listed in :func:`build`)."""
     m = plant.model
     nr = plant.basis.nr
     jid = {k: _jid(m, k) for k in ("crank",) + TAIL_OWN}
