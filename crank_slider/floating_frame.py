@@ -46,6 +46,11 @@ README.md, one firing cycle at 1432 / 700 rpm against the exact reduced plant):
 * the model's own error (at h/4 against DOP853 of the exact model): <= 1.0e-4 of q1
   (1432 rpm), 4.4e-5 (700 rpm); energy balance 9.5e-6 (exact plant: 9.8e-6).
 
+The same right-hand side (the prototype's kernel) on this module's coefficients for other
+bases, at 73 states of the exact plant's 1432 rpm cycle (max |diff| over the cycle / max
+over the cycle): Mz 2.4e-7..5.1e-7 and h 4.3e-4 (static_correction "none"), 5.7e-4
+(crank_modes 3), 5.5e-4 (default), 6.0e-4 (80 mm stroke, 110 mm rod), 8.7e-4 (crank_modes 8).
+
 Mc1 is zero for every basis this module builds (the modes are odd or even under the throw
 plane's reflection and Mc is even in zc; ``ints[2]`` flags the rare case it is not).
 
