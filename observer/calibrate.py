@@ -61,10 +61,16 @@ no load unless a ``T_load`` column says otherwise):
    several % off). Derivatives by three-point finite differences
    (:func:`observer.pipeline.finite_difference_derivatives`; their rounding
    is 1e-8 of theta_dd's RMS even at 0.1 deg per row: 5e-6 against 426
-   rad/s^2 at 700 rpm); the band-pass removes their timer noise. The
-   band-pass runs in second-order sections: its (b, a) polynomials are
-   unstable in double precision from about 0.2 deg per row on
-   (:func:`_band_pass`).
+   rad/s^2 at 700 rpm) on rows at most 0.5 deg apart: a finer record is
+   thinned to every k-th row first (:func:`_fit_decimation`), because the
+   edge counter's quantization does not stay out of the band at fine rows.
+   Measured at 1432 rpm, elastic plant, 80 MHz counter: the band-passed
+   theta_dd of y2 is off by 15.5 rad/s^2 RMS at 0.1 deg per row against
+   0.31 at 1 deg (of 216), and the fit's half-band spread grows to 7.9 %
+   (refused) against 1.4 %; with exact edge times 1.2 % at both spacings.
+   Every 5th row of the 0.1-deg record: 1.37 %. The band-pass runs in
+   second-order sections: its (b, a) polynomials are unstable in double
+   precision from about 0.2 deg per row on (:func:`_band_pass`).
 
 Uncertainties (one standard deviation): for the pressure fit, the
 least-squares covariance s^2 (J^T J)^-1 with s^2 the residual variance,
@@ -595,11 +601,37 @@ def _band_layout(t: np.ndarray, y1: np.ndarray, band_orders) -> tuple[float, flo
     return lo, hi, rows_per_cycle, trim
 
 
+#: the inertia fit differentiates rows at most 0.5 deg apart (rows per 720 deg); a
+#: finer record is thinned first (:func:`_fit_decimation`)
+FIT_MAX_ROWS_PER_CYCLE = 1440.0
+
+
+def _fit_decimation(rows_per_cycle: float) -> int:
+    """k >= 1: the inertia fit uses every k-th row, so that its rows are at most
+    ``FIT_MAX_ROWS_PER_CYCLE`` per cycle (0.1 deg per row: every 5th).
+
+    Three-point theta_dd amplifies the edge counter's time quantization as
+    1 / dt^2, and at fine rows it does not stay out of the fit's band (module
+    docstring, item 2: at 0.1 deg per row and 80 MHz the half-band spread was
+    7.9 % against 1.4 % at 1 deg). 0.5 deg rather than 1: the three-point
+    theta_dd of k rad a row is low by k^2 / 12, 0.14 % at the band's top order
+    (30 per cycle) at 0.5 deg against 0.57 % at 1 deg.
+    """
+    return max(1, int(rows_per_cycle // FIT_MAX_ROWS_PER_CYCLE))
+
+
 def _inertia_regression(t, th, phi, p_gas, t_load, tab, i_start, band, rows_per_cycle, trim):
     """One band-passed fit of the crank inertia on given angles: (I, stderr,
-    residual RMS, I of the lower half-band, I of the upper half-band)."""
+    residual RMS, I of the lower half-band, I of the upper half-band, k), on
+    every k-th row (:func:`_fit_decimation`)."""
     from .pipeline import finite_difference_derivatives
 
+    k_rows = _fit_decimation(rows_per_cycle)
+    if k_rows > 1:
+        t, th, phi, p_gas = t[::k_rows], th[::k_rows], phi[::k_rows], p_gas[::k_rows]
+        t_load = t_load[::k_rows] if np.ndim(t_load) else t_load
+        rows_per_cycle = rows_per_cycle / k_rows
+        trim = int(math.ceil(trim / k_rows))
     w, a = finite_difference_derivatives(t, th)
     wp, ap = finite_difference_derivatives(t, phi)
     if np.any(w <= 0) or np.any(wp <= 0):
@@ -614,7 +646,7 @@ def _inertia_regression(t, th, phi, p_gas, t_load, tab, i_start, band, rows_per_
     mid = math.sqrt(lo * hi)
     i_lo = _band_fit(a, k, w, (lo, mid), rows_per_cycle, trim)[0]
     i_hi = _band_fit(a, k, w, (mid, hi), rows_per_cycle, trim)[0]
-    return new, stat, res_rms, i_lo, i_hi
+    return new, stat, res_rms, i_lo, i_hi, k_rows
 
 
 def _inertia_uncertainty(stat: float, i_lo: float, i_hi: float) -> tuple[float, float]:
@@ -657,7 +689,10 @@ def fit_inertia(record, params: EngineParameters, *, load: float | None = None,
     dict
         ``crankshaft_inertia`` and ``stderr`` (kg m^2), ``statistical`` and
         ``band_spread`` parts, ``sub_bands`` (the two half-band fits),
-        ``angle``, ``iterations``, ``residual_rms_N_m``, ``rows``.
+        ``angle``, ``iterations``, ``residual_rms_N_m``, ``rows`` (rows
+        fitted, after the lead-in trim), ``rows_per_cycle`` (the record's),
+        ``row_step`` (the fit used every ``row_step``-th row:
+        :func:`_fit_decimation`).
     """
     from .p_omega import TabulatedPOmega
 
@@ -687,7 +722,7 @@ def fit_inertia(record, params: EngineParameters, *, load: float | None = None,
     history = []
     for _ in range(max_iterations):
         th, phi = _angles(record, current, angle)
-        new, stat, res_rms, i_lo, i_hi = _inertia_regression(
+        new, stat, res_rms, i_lo, i_hi, k_rows = _inertia_regression(
             t, th, phi, p_gas, t_load, tab, i_start, (lo, hi), rows_per_cycle, trim)
         mid = math.sqrt(lo * hi)
         history.append(new)
@@ -701,8 +736,9 @@ def fit_inertia(record, params: EngineParameters, *, load: float | None = None,
             "statistical": stat, "band_spread": spread,
             "sub_bands": {"orders": [[lo, mid], [mid, hi]], "inertia_kg_m2": [i_lo, i_hi]},
             "angle": angle, "iterations": len(history), "history_kg_m2": history,
-            "residual_rms_N_m": res_rms, "rows": int(t.size - 2 * trim),
-            "rows_per_cycle": rows_per_cycle}
+            "residual_rms_N_m": res_rms,
+            "rows": int(len(range(0, t.size, k_rows)) - 2 * math.ceil(trim / k_rows)),
+            "rows_per_cycle": rows_per_cycle, "row_step": k_rows}
 
 
 # ------------------------------------------------------------------ calibrate

@@ -353,7 +353,9 @@ def _inertia_from_record(ctx: _Context) -> tuple[float | None, dict]:
     The regression of :func:`observer.calibrate.fit_inertia` (the nominal
     model's first row, eq. 13, band-passed over cycle orders 6..30 so that the
     mean friction and its slow change drop out), on the record as it is,
-    fired or not: theta and the throw angle from the nominal's measured
+    fired or not, on rows at most 0.5 deg apart (a finer record thinned to
+    every k-th row, ``inertia_fit_row_step``: :func:`observer.calibrate.
+    _fit_decimation`): theta and the throw angle from the nominal's measured
     states x_m = Cbar^-1 y, the rod, piston, gas and gravity terms from the
     nominal's own rigid model (its masses, the engine file's geometry), the
     record's pressure and load. Nothing but the record and the engine file is
@@ -364,7 +366,11 @@ def _inertia_from_record(ctx: _Context) -> tuple[float | None, dict]:
     spacing of a bench (0.1-1 deg): at 700 rpm, 22 N m, ideal, 0.26086 /
     0.26074 / 0.26071 / 0.26070 at 1 / 0.5 / 0.2 / 0.1 deg per row (the
     band-pass in second-order sections, :func:`observer.calibrate._band_pass`;
-    before, its unstable (b, a) form gave -0.10 at 0.1 deg).
+    before, its unstable (b, a) form gave -0.10 at 0.1 deg; these figures from
+    before the thinning). With an 80 MHz edge counter at 1432 rpm (the study's
+    base point, elastic plant) the 0.1-deg rows were refused before the
+    thinning (uncertainty 7.9 %, the counter's quantization in the band);
+    thinned, see README "Bench data".
     """
     from .calibrate import (
         DEFAULT_BAND,
@@ -380,7 +386,7 @@ def _inertia_from_record(ctx: _Context) -> tuple[float | None, dict]:
         z = nom.measured_states(ctx.y_matrix())
         phi = np.asarray(nom.throw_angle(z.T), dtype=float)
         i0 = nom.params.crankshaft_inertia
-        fit, se, res, i_lo, i_hi = _inertia_regression(
+        fit, se, res, i_lo, i_hi, k_rows = _inertia_regression(
             ctx.t, z[:, 0].copy(), phi, ctx.p_gas, ctx.t_load, _p_omega(nom.params), i0,
             (lo, hi), rpc, trim)
     except CalibrationError as exc:
@@ -397,9 +403,11 @@ def _inertia_from_record(ctx: _Context) -> tuple[float | None, dict]:
                   f"{100 * INERTIA_FIT_MAX_REL_STDERR:g} %")
     if reason is not None:
         return None, {"inertia_source": "file", "inertia_not_fitted": reason,
-                      "inertia_rejected_kg_m2": fit, "inertia_stderr_kg_m2": stderr}
+                      "inertia_rejected_kg_m2": fit, "inertia_stderr_kg_m2": stderr,
+                      "inertia_fit_row_step": k_rows}
     return fit, {"inertia_source": "record", "inertia_fitted_kg_m2": fit,
-                 "inertia_file_kg_m2": i0, "inertia_stderr_kg_m2": stderr}
+                 "inertia_file_kg_m2": i0, "inertia_stderr_kg_m2": stderr,
+                 "inertia_fit_row_step": k_rows}
 
 
 #: a fitted crank inertia is used only inside these multiples of the engine file's (a file

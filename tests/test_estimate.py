@@ -304,6 +304,43 @@ def test_crank_inertia_fitted_to_the_record_and_then_the_static_correction(run2)
         estimate(rec, P0, method="smo", static_correction=1)
 
 
+def test_crank_inertia_fit_on_realistic_tenth_degree_rows(run2, monkeypatch):
+    # a bench's 0.1-deg rows with the edges timed by an 80 MHz counter (the realistic
+    # sensors). Three-point theta_ddot amplifies the counter's quantization as 1 / dt^2,
+    # and at 0.1 deg it reached the fit's band: on this run the fit read +2.1 % (the
+    # 1-deg rows +0.8 %), on the method study's (dynamometer) run it was uncertain by
+    # 7.9 % and refused (measured). The fit now thins rows finer than 0.5 deg
+    # (observer.calibrate._fit_decimation): every 5th row here
+    from observer import calibrate
+
+    rec, _ = acquire(run2.sim, AcquisitionSettings.realistic(0.1, seed=5), gas="default",
+                     load=run2.load, cycles=run2.cycles, plant=run2.plant, with_truth=False)
+    rec1, _ = run2.record(AcquisitionSettings.realistic(1.0, seed=5))
+    assert rec.t.size > 9 * rec1.t.size  # the fine rows are what is tested
+    i_true = P0.crankshaft_inertia
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", EstimationWarning)  # fitted, not the fallback
+        d = estimate(rec, P0, nominal_factor=0.8).diagnostics
+        d1 = estimate(rec1, P0, nominal_factor=0.8).diagnostics
+    assert (d["inertia_fit_row_step"], d1["inertia_fit_row_step"]) == (5, 1)
+    fit, fit1 = d["inertia_fitted_kg_m2"], d1["inertia_fitted_kg_m2"]
+    # the plant's inertia (never read by estimate): 2 %, twice the fit's known bias
+    # (+0.8-1.4 %); measured +0.7 % on the study's run
+    assert abs(fit / i_true - 1.0) <= 0.02, fit
+    # the 1-deg rows of the same run: 0.6 %, the 1-deg rows' three-point theta_ddot
+    # error at the band's top order (0.57 %; 0.14 % at 0.5 deg)
+    assert fit == pytest.approx(fit1, rel=0.006), (fit, fit1)
+    # its uncertainty as the 1-deg rows': 1.5 x theirs (measured 0.85 % against 0.83 %;
+    # unthinned 1.50 %)
+    assert d["inertia_stderr_kg_m2"] <= 1.5 * d1["inertia_stderr_kg_m2"], (d, d1)
+    # without the thinning the same rows read the inertia off the 1-deg fit by more than
+    # the 0.6 % above (measured 1.25 %): the thinning is what passes above
+    monkeypatch.setattr(calibrate, "FIT_MAX_ROWS_PER_CYCLE", math.inf)
+    d0 = estimate(rec, P0, nominal_factor=0.8).diagnostics
+    assert d0["inertia_fit_row_step"] == 1
+    assert abs(d0["inertia_fitted_kg_m2"] / fit1 - 1.0) > 0.009, d0["inertia_fitted_kg_m2"]
+
+
 def test_crank_inertia_fit_at_tenth_degree_rows_and_deterministic(run2):
     # bench files come at 0.1-1 deg per row. At 0.1 deg (7200 rows a cycle)
     # the fit's band-pass in (b, a) form was unstable (observer.calibrate.
