@@ -304,11 +304,18 @@ def _rk4_step_count(step: float, t_a: float, t_b: float, times=None) -> int:
     n_min = max(1, int(np.ceil(span / (step * ALIGN_MAX_STRETCH) - 1e-9)))
     frac = inside / span
     # the given step or shorter first; a longer one only when none of those aligns
-    # (then the least stretch)
-    for n in (*range(n0, n_max + 1), *range(n0 - 1, n_min - 1, -1)):
-        x = frac * n
-        if np.all(np.abs(x - np.rint(x)) <= 1e-9):
-            return n
+    # (then the least stretch). Every candidate tested at once (the same products
+    # frac * n): one loop over them in Python was 0.3-0.5 ms a chunk, a few per cent
+    # of a reduced-plant cycle, ~30 candidates a 90-degree chunk at 1432 rpm
+    # (in blocks of at most ~64 k products: a long chunk of dense samples has many)
+    ns = np.concatenate([np.arange(n0, n_max + 1), np.arange(n0 - 1, n_min - 1, -1)])
+    block = max(1, 65536 // frac.size)
+    for b in range(0, ns.size, block):
+        nb = ns[b:b + block]
+        x = nb.astype(float)[:, None] * frac[None, :]
+        hit = np.flatnonzero(np.all(np.abs(x - np.rint(x)) <= 1e-9, axis=1))
+        if hit.size:
+            return int(nb[hit[0]])
     return n0
 
 
@@ -323,7 +330,12 @@ def _step_end_indices(t_a: float, t_b: float, n: int, times) -> np.ndarray:
     x = (np.asarray(times[lo:hi], dtype=float) - t_a) / (t_b - t_a) * n
     j = np.rint(x)
     ok = (np.abs(x - j) <= 1e-9) & (j >= 0) & (j <= n)
-    return np.unique(j[ok].astype(np.int64))
+    j = j[ok].astype(np.int64)
+    if j.size < 2:
+        return j
+    if np.all(j[1:] >= j[:-1]):  # ascending times (simulate's): drop the repeats
+        return j[np.concatenate(([True], j[1:] != j[:-1]))]
+    return np.unique(j)
 
 
 class FixedStepRK4:
@@ -629,8 +641,11 @@ class CompiledRK4(_CompiledKernelCache):
             tr_ = np.concatenate([r[0] for r in rows])
             yr = np.concatenate([r[1] for r in rows])
             sr = np.concatenate([r[2] for r in rows])
-            order = np.argsort(tr_, kind="stable")
-            tr_, yr, sr = tr_[order], yr[order], sr[order]
+            if not np.all(tr_[1:] >= tr_[:-1]):
+                # the chunks of a run go forward and write their rows in order: sorted
+                # already but for rows out of order
+                order = np.argsort(tr_, kind="stable")
+                tr_, yr, sr = tr_[order], yr[order], sr[order]
             nq = q.shape[1]
             tol_t = 1e-9 * self.step
             lo = np.searchsorted(tr_, t - tol_t, side="left")
@@ -639,17 +654,23 @@ class CompiledRK4(_CompiledKernelCache):
             # projected start): the sample takes the one with its state (the dense output
             # at a step end: the same to rounding), within 1e-12 of the state's size
             i = np.flatnonzero(hi > lo)
-            qs = 1e-12 * np.maximum(1.0, np.max(np.abs(q[i]), axis=1))
-            vs = 1e-12 * np.maximum(1.0, np.max(np.abs(v[i]), axis=1))
+            qi, vi = q[i], v[i]
+            qs = 1e-12 * np.maximum(1.0, np.max(np.abs(qi), axis=1))
+            vs = 1e-12 * np.maximum(1.0, np.max(np.abs(vi), axis=1))
             best = np.full(i.size, np.inf)
-            pick = lo[i].copy()
-            for off in range(int(np.max(hi[i] - lo[i], initial=0))):
-                j = np.minimum(lo[i] + off, hi[i] - 1)
-                err = np.maximum(np.max(np.abs(yr[j, :nq] - q[i]), axis=1) / qs,
-                                 np.max(np.abs(yr[j, nq:2 * nq] - v[i]), axis=1) / vs)
-                better = (lo[i] + off < hi[i]) & (err < best)
-                best[better] = err[better]
-                pick[better] = j[better]
+            lo_i, hi_i = lo[i], hi[i]
+            pick = lo_i.copy()
+            yq, yv = yr[:, :nq], yr[:, nq:2 * nq]
+            for off in range(int(np.max(hi_i - lo_i, initial=0))):
+                # only the samples with a row at this offset (all at 0; at 1 those on a
+                # chunk boundary): the comparisons of the others were thrown away
+                s = np.flatnonzero(lo_i + off < hi_i)
+                j = lo_i[s] + off
+                err = np.maximum(np.max(np.abs(yq[j] - qi[s]), axis=1) / qs[s],
+                                 np.max(np.abs(yv[j] - vi[s]), axis=1) / vs[s])
+                better = err < best[s]
+                best[s[better]] = err[better]
+                pick[s[better]] = j[better]
             ok = best <= 1.0
             out[i[ok]] = sr[pick[ok]]
             done[i[ok]] = True

@@ -205,6 +205,64 @@ def test_aligned_steps_end_on_the_samples_at_bounded_cost():
     assert _rk4_step_count(1.0 / 185, 0.0, 1.0, np.array([0.0, 0.5, 1.0])) == 184
 
 
+def _step_count_by_search(step, t_a, t_b, times):
+    # the rule of _rk4_step_count written as the plain search it documents: the
+    # unaligned count n0, then n0..n0 + bound, then n0 - 1 down to the stretched
+    # count, the first whose step ends meet every sample in (t_a, t_b] to 1e-9 of a
+    # step; n0 if none does
+    from crank_slider.integrators import ALIGN_MAX_STRETCH, ALIGN_RHS_PER_SAMPLE
+
+    span = t_b - t_a
+    n0 = max(1, math.ceil(span / step - 1e-9))
+    inside = times[(times > t_a) & (times <= t_b)] - t_a
+    if inside.size == 0:
+        return n0
+    n_max = n0 + int(ALIGN_RHS_PER_SAMPLE * inside.size / 4.0)
+    n_min = max(1, math.ceil(span / (step * ALIGN_MAX_STRETCH) - 1e-9))
+    for n in (*range(n0, n_max + 1), *range(n0 - 1, n_min - 1, -1)):
+        x = inside / span * n
+        if np.all(np.abs(x - np.rint(x)) <= 1e-9):
+            return n
+    return n0
+
+
+def test_aligned_step_count_is_the_documented_search():
+    # _rk4_step_count tests its candidate counts at once (in blocks): the same
+    # count as the plain search on seeded random grids - samples on a step
+    # multiple, near one, off any, few and dense (a 3,600-sample chunk: 1,080
+    # candidates, several blocks) - exact equality: the same products and tests
+    from crank_slider.integrators import _rk4_step_count
+
+    rng = np.random.default_rng(12)
+    for trial in range(400):
+        step = rng.uniform(1e-5, 1e-3)
+        t_a = rng.uniform(0.0, 1.0)
+        m = int(rng.integers(1, 60)) if trial % 50 else 3600
+        d = step * rng.choice([2.0, 1.0, 0.5, 1 / 3, 2.0 * (1 + 1e-7), 1.43])
+        span = m * d * rng.choice([1.0, 1.0, 0.999])
+        times = t_a + d * np.arange(-3, m + 5)
+        if trial % 7 == 0:
+            times = np.sort(rng.uniform(t_a - span, t_a + 2 * span, m))
+        t_b = t_a + span
+        assert _rk4_step_count(step, t_a, t_b, times) == \
+            _step_count_by_search(step, t_a, t_b, times), trial
+
+
+def test_step_end_indices_ascending_unique():
+    # the step ends that are output times (ascending, as simulate's): ascending and
+    # each once (two times within 1e-9 of a step of one step end), against a
+    # direct count
+    from crank_slider.integrators import _step_end_indices
+
+    t_a, t_b, n = 0.25, 1.25, 40
+    times = t_a + (t_b - t_a) / n * np.array([-1.0, 0.0, 0.0, 3.0, 3.0 + 1e-13, 7.5, 40.0, 41.0])
+    want = np.array([0, 3, 40])
+    got = _step_end_indices(t_a, t_b, n, times)
+    assert got.dtype == np.int64 and np.array_equal(got, want)
+    assert _step_end_indices(t_a, t_b, n, None).size == 0
+    assert np.array_equal(_step_end_indices(t_a, t_b, n, times[3:4]), [3])
+
+
 def test_signals_from_the_step_ends_equal_the_signals_at_those_states(reduced):
     # plumbing, not physics: one 1432 rpm cycle's first 90 deg, firing, default
     # (aligned) steps: every sample's signals come from the loop's step-end rows
