@@ -576,7 +576,7 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
     ode.start()
     y = y0
     theta_start = ode.crank_angle(y0)
-    taken = np.zeros(t_eval.size, dtype=bool)
+    taken = 0  # the samples served so far: t_eval[:taken] (t_eval ascends)
     try:
         for k, (t_a, t_b) in enumerate(zip(bounds[:-1], bounds[1:], strict=True)):
             last = k == len(bounds) - 2
@@ -611,12 +611,17 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
             t_stop = seg.t_end
             stopped = seg.status == 1
             # the samples this chunk serves: (t_a, t_stop], the first chunk
-            # from t_a itself, the last one everything left
-            sel = ~taken & (t_eval <= t_stop if (stopped or not last) else True)
+            # from t_a itself, the last one everything left (a stopped one up to
+            # t_stop excluded): t_eval ascends, so a range past those taken
             if stopped:
-                sel &= t_eval < t_stop
-            t_out_chunk = t_eval[sel]
-            taken |= sel
+                end = int(np.searchsorted(t_eval, t_stop, side="left"))
+            elif not last:
+                end = int(np.searchsorted(t_eval, t_stop, side="right"))
+            else:
+                end = t_eval.size
+            end = max(end, taken)
+            t_out_chunk = t_eval[taken:end]
+            taken = end
             if t_out_chunk.size:
                 ts.append(t_out_chunk)
                 ys.append(seg.sol(np.clip(t_out_chunk, t_a, t_stop)).T)
@@ -645,9 +650,7 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
                     bar.update(_deg_advance(ode, theta_start, seg.y_end, bar))
                 break
             y = seg.y_end.copy()
-            qq = plant.project_position(y[:nq])
-            y[:nq] = qq
-            y[nq:nq + nv] = plant.project_velocity(qq, y[nq:nq + nv])
+            y[:nq], y[nq:nq + nv] = _project_state(plant, y[:nq], y[nq:nq + nv])
             if bar is not None:
                 bar.update(_deg_advance(ode, theta_start, y, bar))
     except KeyboardInterrupt:
@@ -689,7 +692,7 @@ def simulate(plant: CrankSlider, t_span: tuple[float, float], *, theta0: float =
     signals = fast(ode, t_out, q_out, v_out) if fast is not None else None
     if signals is None and outputs == "all":
         signals = _signals(plant, t_out, q_out, v_out, gas_model, pcc, load_fn, load_desc,
-                           friction, compiled=ode._compiled)
+                           friction, compiled=ode._compiled, full_kernel=ode.full_kernel)
     elif signals is None:
         signals = _sensor_signals(plant, q_out)
     signals.update(works)
@@ -719,6 +722,21 @@ def _chunk_bounds(t0: float, t1: float, chunk: float) -> np.ndarray:
     b = t0 + chunk * np.arange(n + 1, dtype=float)
     b[-1] = t1
     return b
+
+
+def _project_state(plant, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(q, v) moved onto the closures: :meth:`CrankSlider.project_position`, then
+    ``project_velocity`` at the projected q. A reduced plant's in one compiled call
+    (:func:`crank_slider.reduced_kernel.project`, which both of those run: the same
+    Newton steps, then the velocity step at their last closure pass, one pass and call
+    fewer than the two)."""
+    if plant.basis is not None:
+        from .reduced_kernel import project
+
+        qq, vv = project(plant, q, v)
+        return qq, vv
+    qq = plant.project_position(q)
+    return qq, plant.project_velocity(qq, v)
 
 
 def _deg_advance(ode, theta_start: float, y: np.ndarray, bar) -> float:
@@ -832,14 +850,16 @@ def _sensor_signals(plant, q: np.ndarray) -> dict:
 
 
 def _signals(plant, t, qs, vs, gas_model, pcc, load_fn, load_const, friction, *,
-             compiled=None, kernel: bool = True) -> dict:
+             compiled=None, kernel: bool = True, full_kernel=None) -> dict:
     """Every signal at the samples.
 
     The full lumped elastic plant under a forcing that compiles
     (``compiled``: its :class:`~crank_slider.force_kernels.CompiledForcing`, else
     packed here): one compiled call for all samples
     (:meth:`crank_slider.full_kernel.FullKernel.signals`; ``solver_iterations``
-    0, a direct solve). ``kernel=False`` or anything else: the path below.
+    0, a direct solve), on ``full_kernel`` (a run's own
+    :attr:`PlantODE.full_kernel <crank_slider.dynamics.PlantODE.full_kernel>`, done with)
+    or else a copy of the plant's. ``kernel=False`` or anything else: the path below.
 
     Per sample: the stations' kinematics (the compiled chain for the full
     lumped plant), the forces, one constrained-dynamics call, whose
@@ -858,7 +878,7 @@ def _signals(plant, t, qs, vs, gas_model, pcc, load_fn, load_const, friction, *,
     nv, ns = plant.nv, len(STATIONS)
     forcing = Forcing(gas_model, pcc, load_fn if load_fn is not None else load_const, friction)
     if kernel and n and plant.elastic and plant.basis is None:
-        fast = _full_kernel_signals(plant, forcing, compiled, t, qs, vs)
+        fast = _full_kernel_signals(plant, forcing, compiled, t, qs, vs, full_kernel)
         if fast is not None:
             return fast
     m, d = plant.model, plant.data
@@ -942,15 +962,18 @@ def _signals(plant, t, qs, vs, gas_model, pcc, load_fn, load_const, friction, *,
     return signals
 
 
-def _full_kernel_signals(plant, forcing, compiled, t, qs, vs) -> dict | None:
+def _full_kernel_signals(plant, forcing, compiled, t, qs, vs, kern=None) -> dict | None:
     """The full lumped plant's signals in one compiled call, or None where the forcing or
-    the kernel does not compile (the caller takes the Pinocchio path)."""
+    the kernel does not compile (the caller takes the Pinocchio path). ``kern``: a
+    FullKernel whose scratch is the caller's alone (a finished run's own copy: the
+    copy made here otherwise cost 2-4 ms of a full-plant cycle's Python)."""
     from . import force_kernels as fk
     from .full_kernel import FullKernelUnavailable, full_kernel
     from .reduced_kernel import _compiled_forcing
 
     try:
-        kern = full_kernel(plant).copy()  # scratch of its own (threads)
+        if kern is None:
+            kern = full_kernel(plant).copy()  # scratch of its own (threads)
         cf = compiled if compiled is not None else _compiled_forcing(plant, forcing)
     except (FullKernelUnavailable, fk.ForcingNotCompilable):
         return None

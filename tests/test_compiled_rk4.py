@@ -263,6 +263,27 @@ def test_step_end_indices_ascending_unique():
     assert np.array_equal(_step_end_indices(t_a, t_b, n, times[3:4]), [3])
 
 
+def test_one_call_projection_of_a_reduced_state_is_the_two_calls(reduced):
+    # simulate projects a reduced plant's chunk end in one compiled call
+    # (simulate._project_state): the Newton steps of project_position, then the
+    # velocity step of project_velocity at their last pass - the same arithmetic,
+    # so the same numbers to the bit, on a state moved off the closures
+    from crank_slider.simulate import _project_state
+
+    q, v = reduced.initial_state(math.radians(40.0), W)
+    rng = np.random.default_rng(3)
+    q = q + reduced.basis.T @ (1e-6 * rng.standard_normal(reduced.basis.T.shape[1]))
+    v = v + reduced.basis.T @ (1e-3 * rng.standard_normal(reduced.basis.T.shape[1]))
+    assert np.max(np.abs(reduced.closure_residual(q))) > 1e-9  # off the closures
+    qq = reduced.project_position(q)
+    vv = reduced.project_velocity(qq, v)
+    q1, v1 = _project_state(reduced, q, v)
+    assert np.array_equal(q1, qq) and np.array_equal(v1, vv)
+    # and onto them: closure residual at the Newton tolerance's level (1e-14 m asked,
+    # 1e-12 m allowed for the rounding of the joint angles' sums)
+    assert np.max(np.abs(reduced.closure_residual(q1))) < 1e-12
+
+
 def test_signals_from_the_step_ends_equal_the_signals_at_those_states(reduced):
     # plumbing, not physics: one 1432 rpm cycle's first 90 deg, firing, default
     # (aligned) steps: every sample's signals come from the loop's step-end rows
