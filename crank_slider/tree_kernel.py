@@ -382,11 +382,19 @@ def new_work(tr: TreeArrays) -> TreeWork:
 
 # ------------------------------------------------------------------ kernels
 @_njit
-def tree_pass(tr, q, v, w):
+def tree_pass(tr, q, v, w, qb=None):
     """Kinematics, velocities, bias accelerations (a = 0, no gravity), J T, the frames,
     the closures (residual, G T, G v, drift) and the stations, at joint state (q, v).
 
     q, v : (nj,) joint positions (rad, m) and velocities (rad/s, m/s). Writes ``w``.
+    qb : (nj,), optional
+        A bias acceleration per joint (rad/s^2, m/s^2) added as ``S_i qb_i`` to the
+        body's bias acceleration: the second-order term ``xi2(z_dot, z_dot)`` of a
+        joint whose coordinate is a nonlinear function of z (the floating-frame form's
+        virtual joints, :mod:`crank_slider.floating_kernel`). Omitted (None): numba
+        compiles the pass without it (the branch is pruned at compile time).
+    Stations: the frames after the ``2 nc`` closure frames (5 for an exported plant;
+    none for a tree that writes its stations itself).
     """
     nj = tr.ints[0]
     nr = tr.ints[1]
@@ -512,6 +520,14 @@ def tree_pass(tr, q, v, w):
         ex += (wy * tz - wz * ty) * vi
         ey += (wz * tx - wx * tz) * vi
         ez += (wx * ty - wy * tx) * vi
+        if qb is not None:
+            bi = qb[i]
+            bx += sx * bi
+            by += sy * bi
+            bz += sz * bi
+            ex += tx * bi
+            ey += ty * bi
+            ez += tz * bi
         R[i, 0, 0], R[i, 0, 1], R[i, 0, 2] = a00, a01, a02
         R[i, 1, 0], R[i, 1, 1], R[i, 1, 2] = a10, a11, a12
         R[i, 2, 0], R[i, 2, 1], R[i, 2, 2] = a20, a21, a22
@@ -602,7 +618,7 @@ def tree_pass(tr, q, v, w):
     root = q[i_crank]
     cr = math.cos(root)
     sr = math.sin(root)
-    for k in range(5):
+    for k in range(nf - f_st):
         f = f_st + k
         j = tr.fr_joint[f]
         r00 = w.fR[f, 0, 0]
