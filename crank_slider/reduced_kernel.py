@@ -513,6 +513,10 @@ class ReducedKernel:
     ----------
     nr, ny : int
         Reduced coordinates and the size of the state ``(z, z_dot, works)``.
+    form : {"exact", "floating"}
+        The right-hand side the kernels run: :func:`reduced_rhs` on the plant's
+        tree, or :func:`crank_slider.floating_kernel.floating_rhs` (the plant's
+        ``ModalReduction(form=...)``).
     compiled : bool
         Whether numba compiled the kernels (else the same functions run in Python).
     """
@@ -523,19 +527,32 @@ class ReducedKernel:
         self.plant = plant
         self.forcing = forcing
         self.cf = _compiled_forcing(plant, forcing)
-        self.tr = tree_arrays(plant)
-        k = kernels()
-        self.compiled = k is not None
-        g = globals()
-        self._k = k if k is not None else {n: g[n] for n in ("reduced_rhs", "rk4_steps",
-                                                             "rk4_steps_signals", "signals_at",
-                                                             "hermite_eval")}
+        #: "exact" or "floating": the right-hand side the loops run (ModalReduction.form)
+        self.form = getattr(plant.reduction, "form", "exact")
+        if self.form == "floating":
+            from . import floating_kernel as flk
+
+            # the floating-frame form: the same loops and signal row, its own arrays
+            self.tr = flk.floating_arrays(plant)
+            k = flk.kernels()
+            self.compiled = k is not None
+            self._k = k if k is not None else flk.python_kernels()
+            self.work = flk.new_floating_work(self.tr)
+            n_hj = int(self.tr.tail.ints[0])
+        else:
+            self.tr = tree_arrays(plant)
+            k = kernels()
+            self.compiled = k is not None
+            g = globals()
+            self._k = k if k is not None else {n: g[n] for n in (
+                "reduced_rhs", "rk4_steps", "rk4_steps_signals", "signals_at", "hermite_eval")}
+            self.work = new_work(self.tr)
+            n_hj = int(self.tr.ints[0])
         tr = self.tr
         self.nr = int(tr.ints[1])
         nj, nc3 = int(tr.ints[0]), 3 * int(tr.ints[2])
         self.ny = 2 * self.nr + N_WORKS
-        self.work = new_work(tr)
-        self._hj = np.zeros(nj)
+        self._hj = np.zeros(n_hj)
         self._fo = np.zeros(fk.N_OUT)
         self._tau = np.zeros(self.nr)
         self._zdd = np.zeros(self.nr)

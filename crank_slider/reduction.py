@@ -58,6 +58,7 @@ __all__ = ["ModalReduction", "ReducedBasis", "build_basis", "reduced_dynamics",
            "reduced_coupled_modes"]
 
 StaticCorrection = Literal["none", "pin"]
+Form = Literal["exact", "floating"]
 
 
 @dataclass(frozen=True)
@@ -86,11 +87,25 @@ class ModalReduction:
         the fifth coupled frequency 1.8 % high without, 0.09 % with; it adds
         one coordinate and a 4.9 kHz mode (the highest, which sets the
         explicit step).
+    form : {"exact", "floating"}
+        The compiled right-hand side of the reduced plant's default RK4 loop
+        (:class:`~crank_slider.reduced_kernel.ReducedKernel`). "exact"
+        (default): the restricted equations on the 52-joint lumped tree
+        (:func:`~crank_slider.reduced_kernel.reduced_rhs`). "floating": the
+        same model with the crankshaft in the crank frame, to second order in
+        its small coordinates (:mod:`crank_slider.floating_kernel`,
+        coefficients by :mod:`crank_slider.floating_frame`): max |Mz - Mz_exact|
+        / max |Mz| 5e-7 and bias forces 5.6e-4 of their largest, measured at a
+        1432 rpm cycle's states, and a cheaper right-hand side. Needs
+        ``rod_modes=0`` (its tail merges the rod's bending bodies) and, for now,
+        the default basis. The Python right-hand side (``forward_dynamics``,
+        ``simulate(method="DOP853")``) stays exact.
     """
 
     crank_modes: int = 5
     rod_modes: int = 0
     static_correction: StaticCorrection = "pin"
+    form: Form = "exact"
 
     def __post_init__(self) -> None:
         for name, lo, hi in (("crank_modes", 1, 64), ("rod_modes", 0, 32)):
@@ -100,10 +115,16 @@ class ModalReduction:
         if self.static_correction not in ("none", "pin"):
             raise ValueError("static_correction must be 'none' or 'pin', got "
                              f"{self.static_correction!r}")
+        if self.form not in ("exact", "floating"):
+            raise ValueError(f"form must be 'exact' or 'floating', got {self.form!r}")
+        if self.form == "floating" and self.rod_modes != 0:
+            raise ValueError("form='floating' needs rod_modes=0 (its tail merges the rod's "
+                             f"bending bodies), got rod_modes={self.rod_modes}")
 
     def __str__(self) -> str:
         sc = "" if self.static_correction == "none" else f" + static {self.static_correction}"
-        return f"modal ({self.crank_modes} crank + {self.rod_modes} rod modes{sc})"
+        fo = "" if self.form == "exact" else f", {self.form} form"
+        return f"modal ({self.crank_modes} crank + {self.rod_modes} rod modes{sc}{fo})"
 
     @classmethod
     def coerce(cls, reduction) -> ModalReduction | None:
