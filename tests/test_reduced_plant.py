@@ -153,15 +153,19 @@ def test_reduced_plant_pickles_and_rebuilds_in_another_process(reduced):
     assert np.max(np.abs(t - reduced.basis.T)) < 1e-9 * np.max(np.abs(t))
 
 
-def test_energy_conserved_forces_and_damping_off():
+@pytest.mark.parametrize("form", ["exact", "floating"])
+def test_energy_conserved_forces_and_damping_off(form):
     # a quarter revolution at 1432 rpm, no gravity, gas, friction, damping:
     # DOP853 at rtol 1e-10 keeps the energy to 1e-6 relative (the full
     # plant's bound) and the closures to 1e-9 m; the default RK4 step keeps
-    # it to 1e-5 (4th order at omega_max h = 2: measured 1e-7)
+    # it to 1e-5 (4th order at omega_max h = 2: measured 1e-7; the floating
+    # form, its own energy: 1.1e-11). DOP853 runs the Python right-hand side,
+    # which is the exact form's for both: the floating form runs the RK4 only
     p = P0.replace(gravity=0.0, structural_damping_ratio=0.0)
-    pl = CrankSlider(p, reduction="modal")
+    pl = CrankSlider(p, reduction=ModalReduction(form=form))
     t_end = 0.25 * 2 * math.pi / 150.0
-    for method, rtol, tol in (("DOP853", 1e-10, 1e-6), (None, None, 1e-5)):
+    runs = (("DOP853", 1e-10, 1e-6), (None, None, 1e-5))
+    for method, rtol, tol in runs if form == "exact" else runs[1:]:
         r = simulate(pl, (0.0, t_end), theta_dot0=150.0, gas=None, friction=False,
                      method=method, rtol=rtol, start="zero")
         assert r.success, r.message
@@ -170,15 +174,27 @@ def test_energy_conserved_forces_and_damping_off():
         assert r.stats["max_constraint_residual"] < 1e-9
 
 
-def test_energy_balance_everything_on(reduced):
+@pytest.fixture(scope="module")
+def floating():
+    return CrankSlider(P0, reduction=ModalReduction(form="floating"))
+
+
+@pytest.fixture(params=["exact", "floating"])
+def any_form(request, reduced, floating):
+    """The reduced plant in each form of ModalReduction.form."""
+    return reduced if request.param == "exact" else floating
+
+
+def test_energy_balance_everything_on(any_form):
     # firing, friction, load, gravity, damping, default integrator (RK4):
     # energy changes by the work of every force (both integrated by the same
     # steps) to 1e-5 of the gas work over 40 deg around firing TDC, closures
-    # to 1e-9 m
+    # to 1e-9 m (measured 9.8e-6 exact, 9.5e-6 floating: the RK4 step's error,
+    # 1.6e-8 at a quarter of the step)
     w = 150.0
-    r = simulate(reduced, (0.0, math.radians(40) / w), theta0=math.radians(350),
+    r = simulate(any_form, (0.0, math.radians(40) / w), theta0=math.radians(350),
                  theta_dot0=w, load=30.0)
-    assert r.success and r.stats["method"] == "RK4"
+    assert r.success and r.stats["method"] == "RK4" and r.stats["compiled"]
     works = sum(r.signals[f"work_{k}"] for k in ("gas", "load", *FRICTION_TERMS, "damping"))
     assert np.max(np.abs(r.energy - r.energy[0] - works)) < 1e-5 * np.max(np.abs(r.work_gas))
     assert r.work_damping[-1] <= 0.0
@@ -227,13 +243,14 @@ def _rms_rel(a, b):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("w", [73.3, 150.0])
-def test_reduced_signals_within_2_percent_of_the_full_plant(full, reduced, w):
+def test_reduced_signals_within_2_percent_of_the_full_plant(full, any_form, w):
     # one firing cycle from TDC, each plant with its defaults: y1 - theta
     # (the twist at the gear end) and q1..q3 within 2 % RMS of the full
-    # plant's (issue 12). Measured: 8e-6 .. 4.4e-4 (1432 rpm), 1e-5 .. 2.9e-4 (700)
+    # plant's (issue 12). Measured: 8e-6 .. 4.4e-4 (1432 rpm), 1e-5 .. 2.9e-4 (700);
+    # the floating form (prototype): 2.2e-4 .. 4.4e-4 (1432), 3.3e-5 .. 2.9e-4 (700)
     t_end = 4 * math.pi / w
     rf = simulate(full, (0.0, t_end), theta_dot0=w)
-    rr = simulate(reduced, (0.0, t_end), theta_dot0=w)
+    rr = simulate(any_form, (0.0, t_end), theta_dot0=w)
     assert rf.success and rr.success
     assert np.array_equal(rf.t, rr.t)
     assert _rms_rel(rr.y1 - rr.theta, rf.y1 - rf.theta) < 0.02
@@ -261,7 +278,7 @@ def test_observer_eps_fe_on_the_reduced_plant_within_0_01_of_the_full():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("w", [73.3, 150.0])
-def test_reduced_default_cycle_meets_the_accuracy_criterion(reduced, w):
+def test_reduced_default_cycle_meets_the_accuracy_criterion(any_form, w):
     # issue 12's criterion on the reduced plant's own default run (the
     # compiled RK4, steps put on the 1-degree samples, 90-degree chunks),
     # one firing cycle: modal coordinates q1..q4 within 1e-3 of their
@@ -269,10 +286,12 @@ def test_reduced_default_cycle_meets_the_accuracy_criterion(reduced, w):
     # on the same plant from the same start (an independent adaptive scheme
     # through the Python right-hand side). Measured: see
     # CrankSlider.default_integrator. Closure residual below the physics
-    # tests' 1e-9 m.
+    # tests' 1e-9 m. The floating form against the same reference (DOP853 runs the
+    # Python right-hand side, the exact form's): its model error included (prototype:
+    # 3.7e-4 worst, q4 at 1432 rpm).
     t_end = 4 * math.pi / w
-    r = simulate(reduced, (0.0, t_end), theta_dot0=w)
-    ref = simulate(reduced, (0.0, t_end), theta_dot0=w, method="DOP853", rtol=1e-10,
+    r = simulate(any_form, (0.0, t_end), theta_dot0=w)
+    ref = simulate(any_form, (0.0, t_end), theta_dot0=w, method="DOP853", rtol=1e-10,
                    max_nfev=None, max_wall_time=None, project_every_deg=15.0)
     assert r.success and ref.success and np.array_equal(r.t, ref.t)
     assert r.stats["method"] == "RK4" and r.stats["compiled"]
