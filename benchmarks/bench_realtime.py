@@ -22,7 +22,8 @@ by itself: real-time factor, the split between compiled steps, compiled
 signals and Python, and the cost of one compiled right-hand side.
 
 Usage: ``python benchmarks/bench_realtime.py [--repeats 3] [--skip-old]
-[--anatomy-only | --reduced-only] [--out FILE]``; writes ``benchmarks/realtime.json``.
+[--anatomy-only | --reduced-only [--form exact|floating|both]] [--out FILE]``; writes
+``benchmarks/realtime.json``.
 """
 
 from __future__ import annotations
@@ -115,7 +116,7 @@ def anatomy(plant, log=print, **kw) -> dict:
     return out
 
 
-def reduced_compiled(repeats: int = 3, log=print) -> dict:
+def reduced_compiled(repeats: int = 3, log=print, forms: tuple[str, ...] = ("exact",)) -> dict:
     """The reduced plant's default (compiled RK4) at 1432 rpm, one cycle: real-time factor,
     wall and CPU, best of ``repeats`` in this process (numba's compile / cache load
     happens in the warm-up run before), and where its time goes: the compiled steps
@@ -123,14 +124,26 @@ def reduced_compiled(repeats: int = 3, log=print) -> dict:
     other samples and the Python around them (projections, dense output, events),
     each summed over the run; the cost of one compiled right-hand side
     (timed alone in the compiled loop, best of 5); and, for the ratio, the same run
-    on the Python FixedStepRK4 over 1/8 of the cycle."""
+    on the Python FixedStepRK4 over 1/8 of the cycle.
+
+    ``forms``: the right-hand sides (``ModalReduction(form=...)``, "exact" and/or
+    "floating") measured interleaved in this process (round r runs them in turn,
+    reversed every other round), each on its own plant; with more than one form the
+    result has one entry per form under ``by_form`` and their CPU and wall ratios
+    (the first form's figures stay at the top level, as with one form)."""
     import numpy as np
 
     import crank_slider.reduced_kernel as rkm
+    from crank_slider.dynamics import Forcing
+    from crank_slider.gas import WiebeDieselPressure
     from crank_slider.integrators import FixedStepRK4
+    from crank_slider.reduction import ModalReduction
 
-    reduced = CrankSlider(EngineParameters.default(), reduction="modal")
-    simulate(reduced, (0.0, T / 50), theta_dot0=W)  # warm: numba cache, basis, step
+    forms = tuple(forms)
+    plants = {f: CrankSlider(EngineParameters.default(), reduction=ModalReduction(form=f))
+              for f in forms}
+    for pl in plants.values():
+        simulate(pl, (0.0, T / 50), theta_dot0=W)  # warm: numba cache, basis, step
     spent = {"steps": 0.0, "signals": 0.0}
     steps0, signals0 = rkm.ReducedKernel.steps, rkm.ReducedKernel.signal_array
     steps_sig0 = rkm.ReducedKernel.steps_signals
@@ -144,54 +157,84 @@ def reduced_compiled(repeats: int = 3, log=print) -> dict:
                 spent[key] += time.perf_counter() - t0
         return wrapper
 
-    rows = []
+    rows: dict[str, list] = {f: [] for f in forms}
     rkm.ReducedKernel.steps = timed(steps0, "steps")
     rkm.ReducedKernel.steps_signals = timed(steps_sig0, "steps")  # with the step-end signals
     rkm.ReducedKernel.signal_array = timed(signals0, "signals")  # samples not at step ends
     try:
-        for _ in range(repeats):
-            spent.update(steps=0.0, signals=0.0)
-            row = _run(reduced, 1)
-            row.update(steps_s=spent["steps"], signals_s=spent["signals"],
-                       python_s=row["wall_best_s"] - spent["steps"] - spent["signals"])
-            rows.append(row)
+        for rep in range(repeats):
+            for f in forms if rep % 2 == 0 else forms[::-1]:
+                spent.update(steps=0.0, signals=0.0)
+                row = _run(plants[f], 1)
+                row.update(steps_s=spent["steps"], signals_s=spent["signals"],
+                           python_s=row["wall_best_s"] - spent["steps"] - spent["signals"])
+                rows[f].append(row)
     finally:
         rkm.ReducedKernel.steps, rkm.ReducedKernel.signal_array = steps0, signals0
         rkm.ReducedKernel.steps_signals = steps_sig0
-    best = min(rows, key=lambda r: r["wall_best_s"])
-    best = dict(best, walls=[r["wall_best_s"] for r in rows],
-                cpus=[r["cpu_of_best_s"] for r in rows],
-                real_time_factor_cpu=T / min(r["cpu_of_best_s"] for r in rows))
-    res = simulate(reduced, (0.0, T), theta_dot0=W)
-    assert res.stats["compiled"], res.stats
     # one right-hand side alone, in the compiled loop: n steps cost 4 n + 1 of them
-    from crank_slider.dynamics import Forcing
-    from crank_slider.gas import WiebeDieselPressure
-
-    rk = rkm.ReducedKernel(reduced, Forcing(WiebeDieselPressure.for_engine(reduced.params),
-                                            reduced.params.crankcase_pressure, 0.0, True))
-    i = res.t.size // 2
-    yz = rk.to_reduced(np.concatenate([res.q[i], res.v[i], np.zeros(9)]))
+    # (best of 5 rounds, the forms interleaved)
     n = 200
-    rhs_us, rhs_cpu_us = _best_us(lambda: rk.steps(0.0, n * reduced.reduced_step, n, yz), 1, 5)
-    rhs_us, rhs_cpu_us = rhs_us / (4 * n + 1), rhs_cpu_us / (4 * n + 1)
+    kern, yzs, results = {}, {}, {}
+    for f, pl in plants.items():
+        res = simulate(pl, (0.0, T), theta_dot0=W)
+        assert res.stats["compiled"], res.stats
+        results[f] = res
+        kern[f] = rkm.ReducedKernel(pl, Forcing(WiebeDieselPressure.for_engine(pl.params),
+                                                pl.params.crankcase_pressure, 0.0, True))
+        assert kern[f].form == f
+        i = res.t.size // 2
+        yzs[f] = kern[f].to_reduced(np.concatenate([res.q[i], res.v[i], np.zeros(9)]))
+    rhs = {f: (math.inf, math.inf) for f in forms}
+    for _ in range(5):
+        for f in forms:
+            def one(k=kern[f], h=plants[f].reduced_step, yz=yzs[f]):
+                return k.steps(0.0, n * h, n, yz)
+            w_us, c_us = _best_us(one, 1, 1)
+            rhs[f] = (min(rhs[f][0], w_us / (4 * n + 1)), min(rhs[f][1], c_us / (4 * n + 1)))
+    by_form = {}
+    for f in forms:
+        best = min(rows[f], key=lambda r: r["wall_best_s"])
+        best = dict(best, walls=[r["wall_best_s"] for r in rows[f]],
+                    cpus=[r["cpu_of_best_s"] for r in rows[f]],
+                    real_time_factor_cpu=T / min(r["cpu_of_best_s"] for r in rows[f]))
+        rhs_us, rhs_cpu_us = rhs[f]
+        by_form[f] = {"reduced plant, compiled default": best, "form": f, "rhs_us": rhs_us,
+                      "rhs_cpu_us": rhs_cpu_us,
+                      "rhs_total_s_est": best["nfev"] * rhs_us * 1e-6,
+                      "samples": int(results[f].t.size)}
+        log(f"reduced plant ({f} form), compiled default: wall {best['wall_best_s']:.3f} s "
+            f"(cpu {best['cpu_of_best_s']:.3f} s), real-time factor "
+            f"{best['real_time_factor']:.3f} (cpu-based {best['real_time_factor_cpu']:.3f}); "
+            f"steps {best['steps_s']:.3f} s ({best['nfev']} rhs, {rhs_us:.1f} us each alone, "
+            f"cpu {rhs_cpu_us:.1f}), signals {best['signals_s']:.3f} s "
+            f"({results[f].t.size} samples), Python {best['python_s']:.3f} s")
+    plant = plants[forms[0]]
     c0, w0 = time.process_time(), time.perf_counter()
-    py = simulate(reduced, (0.0, T / 8), theta_dot0=W, method=FixedStepRK4(reduced.reduced_step))
+    py = simulate(plant, (0.0, T / 8), theta_dot0=W, method=FixedStepRK4(plant.reduced_step))
     py_wall, py_cpu = time.perf_counter() - w0, time.process_time() - c0
-    out = {"reduced plant, compiled default": best, "rhs_us": rhs_us, "rhs_cpu_us": rhs_cpu_us,
-           "rhs_total_s_est": best["nfev"] * rhs_us * 1e-6, "samples": int(res.t.size),
-           "python_FixedStepRK4_eighth_cycle": {"wall_s": py_wall, "cpu_s": py_cpu,
-                                                "real_time_factor": T / 8 / py_wall,
-                                                "nfev": py.stats["nfev"]},
-           "compiled / python speed (wall)": (T / best["wall_best_s"]) / (T / 8 / py_wall),
-           "loadavg": list(os.getloadavg())}
-    log(f"reduced plant, compiled default: wall {best['wall_best_s']:.3f} s (cpu "
-        f"{best['cpu_of_best_s']:.3f} s), real-time factor {best['real_time_factor']:.3f} "
-        f"(cpu-based {best['real_time_factor_cpu']:.3f}); steps {best['steps_s']:.3f} s "
-        f"({best['nfev']} rhs, {rhs_us:.1f} us each alone, cpu {rhs_cpu_us:.1f}), signals "
-        f"{best['signals_s']:.3f} s ({res.t.size} samples), Python {best['python_s']:.3f} s; "
-        f"Python FixedStepRK4 real-time factor {T / 8 / py_wall:.4f} "
+    best = by_form[forms[0]]["reduced plant, compiled default"]
+    out = dict(by_form[forms[0]],
+               python_FixedStepRK4_eighth_cycle={"wall_s": py_wall, "cpu_s": py_cpu,
+                                                 "real_time_factor": T / 8 / py_wall,
+                                                 "nfev": py.stats["nfev"]},
+               loadavg=list(os.getloadavg()))
+    out["compiled / python speed (wall)"] = (T / best["wall_best_s"]) / (T / 8 / py_wall)
+    log(f"Python FixedStepRK4 ({forms[0]} form's plant; its right-hand side is the exact "
+        f"one) real-time factor {T / 8 / py_wall:.4f} "
         f"({out['compiled / python speed (wall)']:.0f} x slower); load {out['loadavg']}")
+    if len(forms) > 1:
+        out["by_form"] = by_form
+        a, b = forms[0], forms[1]
+        ra = by_form[a]["reduced plant, compiled default"]
+        rb = by_form[b]["reduced plant, compiled default"]
+        out[f"{a} / {b}"] = {
+            "run_wall": ra["wall_best_s"] / rb["wall_best_s"],
+            "run_cpu": min(ra["cpus"]) / min(rb["cpus"]),
+            "steps_wall": ra["steps_s"] / rb["steps_s"],
+            "rhs_cpu": by_form[a]["rhs_cpu_us"] / by_form[b]["rhs_cpu_us"],
+            "rhs_wall": by_form[a]["rhs_us"] / by_form[b]["rhs_us"]}
+        log(f"{a} / {b}: " + ", ".join(f"{k} {v:.2f}" for k, v in out[f"{a} / {b}"].items()))
     return out
 
 
@@ -539,6 +582,10 @@ if __name__ == "__main__":
     ap.add_argument("--reduced-only", action="store_true",
                     help="only the reduced plant's compiled default (reduced_compiled); "
                          "writes realtime_reduced.json")
+    ap.add_argument("--form", choices=("exact", "floating", "both"), default="exact",
+                    help="--reduced-only: the reduced plant's right-hand side "
+                         "(ModalReduction.form); 'both' measures exact and floating "
+                         "interleaved in one process")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
     if a.full_only:
@@ -546,7 +593,8 @@ if __name__ == "__main__":
         out = a.out or str(Path(__file__).with_name("realtime_full.json"))
     elif a.reduced_only:
         res = {"machine": machine_info(), "T_s": T, "theta_dot0": W,
-               **reduced_compiled(a.repeats)}
+               **reduced_compiled(a.repeats, forms=("exact", "floating") if a.form == "both"
+                                  else (a.form,))}
         out = a.out or str(Path(__file__).with_name("realtime_reduced.json"))
     else:
         res = main(a.repeats, a.skip_old, anatomy_only=a.anatomy_only)
