@@ -504,26 +504,40 @@ def _copy(f, overrides: dict, suffix: str, numba=None, options=None):
     return numba.njit(cache=True, nogil=True, **(options or {}))(g)
 
 
-def _assemble(numba, rks, fks, options) -> dict:
+def _assemble(numba, rks, fks, options, *, inline_tree: bool = True, suffix: str = "") -> dict:
     """The floating form's kernels by ``ReducedKernel``'s names, compiled (numba given)
     or plain Python: this module's functions, and ``reduced_kernel``'s RK4 loop and
-    signal row calling them."""
+    signal row calling them. ``inline_tree``: floating_rhs calls copies of the tree
+    kernels (tree_pass, nle_reduced, mass_reduced, reduced_accelerations) compiled
+    inline (numba IR), not the shared dispatchers. ``suffix`` names a variant's copies
+    (numba's disk cache keys on the qualified name)."""
     own = {}
     base = {"applied_scalars": fks["applied_scalars"], "force_powers": fks["force_powers"],
             "_full_row": rks["_full_row"]}
+    if inline_tree and numba is not None:
+        from . import tree_kernel as tk
+
+        tree = {}
+        for f in (tk.tree_pass, tk.nle_joint, tk.nle_reduced, tk.mass_reduced,
+                  tk.reduced_accelerations):
+            tree[f.__name__] = _copy(f.py_func, {}, "_inline" + suffix, numba,
+                                     dict(options or {}, inline="always"))
+        for f in tree.values():  # nle_reduced calls nle_joint: its inline copy
+            f.py_func.__globals__.update(tree)
+        base.update(tree)
     for f in (floating_rhs, floating_full_row, floating_station_accelerations,
               floating_energies):
-        own[f.__name__] = _copy(f, base, "", numba, options)
+        own[f.__name__] = _copy(f, base, suffix, numba, options)
     row = _copy(rkm.signal_row, {"station_accelerations": own["floating_station_accelerations"],
-                                 "energies": own["floating_energies"]}, "_floating", numba,
-                options)
+                                 "energies": own["floating_energies"]}, "_floating" + suffix,
+                numba, options)
     loop_names = {"reduced_rhs": own["floating_rhs"], "_full_row": own["floating_full_row"],
                   "signal_row": row, "_stage_failure": rks["_stage_failure"]}
-    steps_sig = _copy(rkm.rk4_steps_signals, loop_names, "_floating", numba, options)
-    steps = _copy(rkm.rk4_steps, dict(loop_names, rk4_steps_signals=steps_sig), "_floating",
-                  numba, options)
+    steps_sig = _copy(rkm.rk4_steps_signals, loop_names, "_floating" + suffix, numba, options)
+    steps = _copy(rkm.rk4_steps, dict(loop_names, rk4_steps_signals=steps_sig),
+                  "_floating" + suffix, numba, options)
     sig_at = _copy(floating_signals_at, dict(base, floating_rhs=own["floating_rhs"],
-                                             signal_row=row), "", numba, options)
+                                             signal_row=row), suffix, numba, options)
     return {"reduced_rhs": own["floating_rhs"], "rk4_steps": steps,
             "rk4_steps_signals": steps_sig, "signals_at": sig_at, "signal_row": row,
             "hermite_eval": rks["hermite_eval"], "floating_energies": own["floating_energies"]}
