@@ -185,3 +185,27 @@ def test_floating_run_stays_on_the_plants_own_closures(floating, monkeypatch):
     res = max(float(np.max(np.abs(floating.closure_residual(q)))) for q in r.q)
     assert res < 1e-9
     assert r.stats["max_constraint_residual"] < 1e-9
+
+
+def test_plain_python_kernels_give_the_compiled_results(kernels, cycle):
+    # without numba ReducedKernel runs the same functions as plain Python
+    # (floating_kernel.python_kernels): one right-hand side and two RK4 steps equal the
+    # compiled ones to 1e-9 of each entry's scale (the compiled fast-math sums are
+    # reassociated; measured differences are rounding-level)
+    from crank_slider.floating_kernel import python_kernels
+
+    _, rk_f = kernels
+    ts, ys = _states(rk_f, cycle, 1, seed=5)
+    t, y = float(ts[0]), ys[0]
+    d_c = rk_f.rhs(t, y)
+    st_c = rk_f.steps(t, t + 1e-4, 2, y)
+    compiled = rk_f._k
+    try:
+        rk_f._k = python_kernels()
+        d_p = rk_f.rhs(t, y)
+        st_p = rk_f.steps(t, t + 1e-4, 2, y)
+    finally:
+        rk_f._k = compiled
+    assert np.max(np.abs(d_p - d_c) / np.maximum(1.0, np.abs(d_c))) < 1e-9
+    assert st_p[:2] == st_c[:2] == (0, 2)
+    assert np.max(np.abs(st_p[2] - st_c[2]) / np.maximum(1.0, np.abs(st_c[2]))) < 1e-9

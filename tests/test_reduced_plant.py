@@ -159,7 +159,7 @@ def test_energy_conserved_forces_and_damping_off(form):
     # DOP853 at rtol 1e-10 keeps the energy to 1e-6 relative (the full
     # plant's bound) and the closures to 1e-9 m; the default RK4 step keeps
     # it to 1e-5 (4th order at omega_max h = 2: measured 1e-7; the floating
-    # form, its own energy: 1.1e-11). DOP853 runs the Python right-hand side,
+    # form, its own energy: 1.2e-11). DOP853 runs the Python right-hand side,
     # which is the exact form's for both: the floating form runs the RK4 only
     p = P0.replace(gravity=0.0, structural_damping_ratio=0.0)
     pl = CrankSlider(p, reduction=ModalReduction(form=form))
@@ -189,8 +189,8 @@ def test_energy_balance_everything_on(any_form):
     # firing, friction, load, gravity, damping, default integrator (RK4):
     # energy changes by the work of every force (both integrated by the same
     # steps) to 1e-5 of the gas work over 40 deg around firing TDC, closures
-    # to 1e-9 m (measured 9.8e-6 exact, 9.5e-6 floating: the RK4 step's error,
-    # 1.6e-8 at a quarter of the step)
+    # to 1e-9 m (measured 9.82e-6 in both forms: the RK4 step's error, h^4; the
+    # floating model alone at a quarter of the step: 1.6e-8)
     w = 150.0
     r = simulate(any_form, (0.0, math.radians(40) / w), theta0=math.radians(350),
                  theta_dot0=w, load=30.0)
