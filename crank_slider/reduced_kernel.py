@@ -23,6 +23,12 @@ The functions are plain Python over arrays that numba compiles
 (:func:`kernels`, with the tree kernels of :mod:`crank_slider.tree_kernel` and
 the force kernel of :mod:`crank_slider.force_kernels`); :class:`ReducedKernel`
 holds one plant's exported arrays, a packed forcing and the scratch space.
+
+With ``ModalReduction(form="floating")`` :class:`ReducedKernel` runs the same
+loops (:func:`rk4_steps_signals`, :func:`signal_row`, compiled again by
+:func:`crank_slider.floating_kernel.kernels`) on
+:func:`crank_slider.floating_kernel.floating_rhs`, the same reduced model with
+the crankshaft in the crank frame (a cheaper right-hand side).
 """
 
 from __future__ import annotations
@@ -532,8 +538,10 @@ class ReducedKernel:
         if self.form == "floating":
             from . import floating_kernel as flk
 
-            # the floating-frame form: the same loops and signal row, its own arrays
-            self.tr = flk.floating_arrays(plant)
+            # the floating-frame form: the same loops and signal row, its own arrays;
+            # floating_rhs rewrites the tail's virtual rows of T: a copy per kernel
+            fa = flk.floating_arrays(plant)
+            self.tr = fa._replace(tail=fa.tail._replace(T=fa.tail.T.copy()))
             k = flk.kernels()
             self.compiled = k is not None
             self._k = k if k is not None else flk.python_kernels()

@@ -83,6 +83,8 @@ def test_floating_rhs_matches_the_exact_one_along_a_firing_cycle(kernels, cycle)
     # O(|zc|^3) ~ 1e-9 at most: measured 1.8e-11 rad, 8e-11)
     rk_e, rk_f = kernels
     assert rk_e.form == "exact" and rk_f.form == "floating" and rk_f.compiled
+    # floating_rhs rewrites the tail's virtual rows of T: each kernel has its own copy
+    assert rk_f.tr.tail.T is not ReducedKernel(rk_f.plant, rk_f.forcing).tr.tail.T
     assert np.array_equal(rk_e.T, rk_f.T)
     ts, ys = _states(rk_e, cycle, 24, seed=7)
     nr = rk_e.nr
