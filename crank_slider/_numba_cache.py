@@ -30,10 +30,12 @@ from __future__ import annotations
 
 import hashlib
 import os
+import time
 import warnings
 from pathlib import Path
 
-__all__ = ["register_package", "import_numba", "package_stamp", "KernelCompileNotice"]
+__all__ = ["register_package", "import_numba", "package_stamp", "KernelCompileNotice",
+           "compile_seconds"]
 
 
 class KernelCompileNotice(UserWarning):
@@ -126,15 +128,37 @@ def _locator_class():
 _INSTALLED: list = []
 _STAMPS: dict[tuple[str, ...], str] = {}
 _NOTIFIED: set[str] = set()
+# wall time of numba's compilations in this process (outermost ones: a callee compiled
+# inside its caller's compilation is not counted twice); numba holds one compiler lock
+_COMPILING = {"depth": 0, "since": 0.0, "seconds": 0.0}
+
+
+def compile_seconds() -> float:
+    """Wall seconds this process has spent so far in numba compilations (of any
+    function, cache misses only), 0 before the first or without numba's event API.
+
+    ``simulate``'s wall-clock budget (``max_wall_time``) leaves them out: a first
+    run after an install or an edit compiles for minutes, which is not the run's
+    time (:meth:`crank_slider.dynamics.PlantODE.wall_over`).
+    """
+    c = _COMPILING
+    if c["depth"] > 0:
+        return c["seconds"] + (time.perf_counter() - c["since"])
+    return c["seconds"]
 
 
 def _compile_listener():
-    """A numba event listener warning (KernelCompileNotice) the first time in this
-    process that a function under a registered package is compiled."""
+    """A numba event listener that times every compilation (:func:`compile_seconds`)
+    and warns (KernelCompileNotice) the first time in this process that a function
+    under a registered package is compiled."""
     from numba.core import event
 
     class CompileNotice(event.Listener):
         def on_start(self, ev):
+            c = _COMPILING
+            c["depth"] += 1
+            if c["depth"] == 1:
+                c["since"] = time.perf_counter()
             func = getattr(ev.data.get("dispatcher"), "py_func", None) if ev.data else None
             code = getattr(func, "__code__", None)
             pkg = _owner(code.co_filename) if code is not None else None
@@ -146,7 +170,10 @@ def _compile_listener():
                                    KernelCompileNotice, pkg, 0, module=os.path.basename(pkg))
 
         def on_end(self, ev):
-            pass
+            c = _COMPILING
+            c["depth"] = max(0, c["depth"] - 1)
+            if c["depth"] == 0:
+                c["seconds"] += time.perf_counter() - c["since"]
 
     return event, CompileNotice()
 

@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
+from ._numba_cache import compile_seconds
 from .force_kernels import (
     N_OUT,
     OUT_P_GAS,
@@ -144,6 +145,7 @@ class PlantODE:
         self.max_nfev = max_nfev
         self.max_wall_time = max_wall_time
         self._deadline = None
+        self._compiled0 = 0.0
         self._k_idx = plant.elastic_joint_indices
         self._k = plant.joint_stiffness
         self._c = plant.damping_matrix() if plant.elastic else None
@@ -203,13 +205,23 @@ class PlantODE:
         """Start the wall-clock budget (called by the simulator before integrating)."""
         if self.max_wall_time is not None:
             self._deadline = time.perf_counter() + self.max_wall_time
+            self._compiled0 = compile_seconds()
+
+    def wall_over(self) -> bool:
+        """Whether the wall-clock budget ``max_wall_time`` is spent. numba's
+        compilations since :meth:`start` do not count (:func:`crank_slider.
+        _numba_cache.compile_seconds`): a first run after an install or an edit
+        compiles its kernels inside its first steps, for minutes on a loaded
+        machine, and that is not the run's time."""
+        if self._deadline is None:
+            return False
+        return time.perf_counter() - (compile_seconds() - self._compiled0) > self._deadline
 
     def _check_budget(self, t: float) -> None:
         if self.max_nfev is not None and self.nfev > self.max_nfev:
             raise BudgetExceeded(f"{self.nfev - 1} right-hand sides (budget max_nfev = "
                                  f"{self.max_nfev}) at t = {t:.6g} s")
-        if self._deadline is not None and (self.nfev & 63) == 0 \
-                and time.perf_counter() > self._deadline:
+        if self._deadline is not None and (self.nfev & 63) == 0 and self.wall_over():
             raise BudgetExceeded(f"wall time above the budget max_wall_time = "
                                  f"{self.max_wall_time:.3g} s at t = {t:.6g} s")
 

@@ -681,7 +681,6 @@ class CompiledRK4(_CompiledKernelCache):
         return {k: out[:, j].copy() for j, k in enumerate(SIGNAL_NAMES)}
 
     def integrate(self, ode, t_span, y0, *, rtol=None, atol=None, events=()) -> Segment:
-        import time
 
         from .dynamics import BudgetExceeded
 
@@ -719,7 +718,7 @@ class CompiledRK4(_CompiledKernelCache):
                 (t_rows, yf[sig_idx[ok]], sig[ok]))
         else:
             status, k, _, _, yf, ff = rk.steps(t_a, t_b, n, yz0)
-        if ode._deadline is not None and time.perf_counter() > ode._deadline:
+        if ode.wall_over():
             raise BudgetExceeded(f"wall time above the budget max_wall_time = "
                                  f"{ode.max_wall_time:.3g} s at t = {t_b:.6g} s")
         ts = t_a + h * np.arange(k + 1, dtype=float)
@@ -986,7 +985,6 @@ class CompiledDOP853(_CompiledKernelCache):
         return rk.signals(t, q, v)
 
     def integrate(self, ode, t_span, y0, *, rtol, atol, events=()) -> Segment:
-        import time
 
         from .dop853_kernel import STATUS_BUDGET, STATUS_FINISHED, STATUS_SINGULAR
         from .dynamics import BudgetExceeded
@@ -1011,7 +1009,7 @@ class CompiledDOP853(_CompiledKernelCache):
             self._last = None
             raise BudgetExceeded(f"{ode.nfev} right-hand sides done, the next step would pass "
                                  f"the budget max_nfev = {ode.max_nfev}, at t = {ts[-1]:.6g} s")
-        if ode._deadline is not None and time.perf_counter() > ode._deadline:
+        if ode.wall_over():
             raise BudgetExceeded(f"wall time above the budget max_wall_time = "
                                  f"{ode.max_wall_time:.3g} s at t = {ts[-1]:.6g} s")
         m = ts.size - 1
@@ -1128,8 +1126,10 @@ class CompiledRadau(_CompiledKernelCache):
         :attr:`fallback_reason` set."""
         import time
 
+        from ._numba_cache import compile_seconds
+
         fresh = self._cache_name not in ode.__dict__
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), compile_seconds()
         try:
             return super().kernel(ode)
         except _NoKernel as exc:
@@ -1137,13 +1137,12 @@ class CompiledRadau(_CompiledKernelCache):
             self.fallback_reason = exc.reason
             return None
         finally:
-            # numba's compilation (once per machine) or cache load is not the run's time:
-            # the wall-clock budget moves by it
+            # the kernel's cache load is not the run's time either: the wall-clock budget
+            # moves by it (its compilations, if any, ode.wall_over leaves out already)
             if fresh and getattr(ode, "_deadline", None) is not None:
-                ode._deadline += time.perf_counter() - t0
+                ode._deadline += (time.perf_counter() - t0) - (compile_seconds() - c0)
 
     def integrate(self, ode, t_span, y0, *, rtol, atol, events=()) -> Segment:
-        import time
 
         from .dynamics import BudgetExceeded
         from .radau_kernel import (
@@ -1159,13 +1158,12 @@ class CompiledRadau(_CompiledKernelCache):
             return done
         rk, t_a, t_b, y0, first, evs = c.rk, c.t_a, c.t_b, c.y0, c.first, c.evs
         n = y0.size
-        deadline = ode._deadline
         over = []
 
         def on_batch(ts_b, yold_b, y_b, dense, paused):
             if evs.events and evs.on_batch(ts_b, yold_b, y_b, dense, paused):
                 return True
-            if deadline is not None and time.perf_counter() > deadline:
+            if ode.wall_over():
                 over.append(float(ts_b[-1]))
                 return True
             return False

@@ -16,6 +16,9 @@ import sys
 import textwrap
 from pathlib import Path
 
+import numpy as np
+import pytest
+
 import crank_slider
 import observer.kernels
 from crank_slider import _numba_cache, tree_kernel
@@ -113,3 +116,80 @@ def test_a_compilation_says_so_once_and_a_cache_load_does_not(tmp_path):
     second = _run_process(tmp_path)
     assert float(second.stdout.split()[-1]) == 3.0
     assert "KernelCompileNotice" not in second.stderr, second.stderr
+
+
+def test_compile_time_is_counted_once_and_a_cache_load_not():
+    # compile_seconds: the wall time of numba's compilations in this process (simulate's
+    # wall-clock budget leaves it out). A fresh function (no disk cache) compiled here
+    # adds between 0 and the call's own wall time; calling it again adds nothing
+    import time
+
+    numba = _numba_cache.import_numba()
+
+    @numba.njit
+    def h(x):
+        s = 0.0
+        for i in range(x.size):
+            s += x[i] * i
+        return s
+
+    x = np.arange(10.0)
+    c0, t0 = _numba_cache.compile_seconds(), time.perf_counter()
+    h(x)
+    spent, wall = _numba_cache.compile_seconds() - c0, time.perf_counter() - t0
+    assert 0.0 < spent <= wall, (spent, wall)
+    c1 = _numba_cache.compile_seconds()
+    h(x)
+    assert _numba_cache.compile_seconds() == c1
+
+
+def test_the_wall_budget_leaves_compilations_out():
+    # PlantODE.wall_over: past the deadline by wall time, not once the time numba spent
+    # compiling since start() is taken off (a first run after an install compiles its
+    # kernels inside its first steps: minutes on a loaded machine)
+    import time
+
+    from crank_slider import CrankSlider, EngineParameters
+    from crank_slider.dynamics import Forcing, PlantODE
+
+    plant = CrankSlider(EngineParameters(), elastic=False)
+    ode = PlantODE(plant, Forcing(None, 0.0, 0.0, False), max_wall_time=0.05)
+    assert not ode.wall_over()  # not started: no budget yet
+    ode.start()
+    assert not ode.wall_over()
+    time.sleep(0.1)
+    assert ode.wall_over()
+    _numba_cache._COMPILING["seconds"] += 0.2  # as if 0.2 s of it had been compiling
+    try:
+        assert not ode.wall_over()
+    finally:
+        _numba_cache._COMPILING["seconds"] -= 0.2
+
+
+@pytest.mark.slow
+def test_a_first_run_that_compiles_is_not_cut_by_the_wall_budget(tmp_path):
+    # a cold numba cache (a fresh machine, or after an edit): simulate compiles the rigid
+    # plant's kernels inside its first steps (~1.5 min CPU measured), far beyond a 10 s
+    # wall budget for 30 degrees that the run itself meets by ~100x (its compiled steps
+    # take ~3 ms). Before compile_seconds the run stopped with status -3 ("max_wall_time")
+    code = ("import math, warnings\n"
+            "from crank_slider import CrankSlider, EngineParameters, simulate\n"
+            "warnings.simplefilter('ignore')\n"
+            "from crank_slider import dynamics\n"
+            "from crank_slider._numba_cache import compile_seconds\n"
+            "started, start = [], dynamics.PlantODE.start\n"
+            "def spy(self):\n"
+            "    started.append(compile_seconds())\n"
+            "    start(self)\n"
+            "dynamics.PlantODE.start = spy\n"
+            "p = CrankSlider(EngineParameters(), elastic=False)\n"
+            "r = simulate(p, (0.0, math.radians(30.0) / 150.0), theta_dot0=150.0,"
+            " max_wall_time=10.0)\n"
+            "print(r.status, len(started), compile_seconds() - started[0])\n")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, check=True, timeout=1800)
+    status, starts, compiling = (float(v) for v in out.stdout.split()[-3:])
+    # it compiled after the budget's clock started, for longer than the budget
+    assert starts == 1 and compiling > 10.0, out.stdout
+    assert status == 0, out.stdout
