@@ -370,7 +370,7 @@ def _inertia_from_record(ctx: _Context) -> tuple[float | None, dict]:
     before the thinning). With an 80 MHz edge counter at 1432 rpm (the study's
     base point, elastic plant) the 0.1-deg rows were refused before the
     thinning (uncertainty 7.9 %, the counter's quantization in the band);
-    thinned, see README "Bench data".
+    thinned, see README "Friction from a test bench".
     """
     from .calibrate import (
         DEFAULT_BAND,
