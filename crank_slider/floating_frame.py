@@ -584,24 +584,7 @@ def _tail_tree(plant, CI, crank_col, tail_cols, R_pin0, j_pin, bend_j):
     for i, j in enumerate(J):
         for c in j[4]:
             Tt[i, c] = 1.0  # virtual rows rewritten every evaluation (pattern only)
-    tnz = np.zeros((nj, nr), dtype=np.int64)
-    tnz_n = np.zeros(nj, dtype=np.int64)
-    act = np.zeros((nj, nr), dtype=np.int64)
-    act_n = np.zeros(nj, dtype=np.int64)
-    act_par = np.zeros((nj, nr), dtype=np.int64)
-    active = np.zeros((nj, nr), dtype=bool)
-    for i in range(nj):
-        nz = np.flatnonzero(Tt[i])
-        tnz_n[i] = nz.size
-        tnz[i, :nz.size] = nz
-        active[i] = Tt[i] != 0
-        if parent[i] >= 0:
-            active[i] |= active[parent[i]]
-        a = np.flatnonzero(active[i])
-        act_n[i] = a.size
-        act[i, :a.size] = a
-        if parent[i] >= 0:
-            act_par[i, :a.size] = active[parent[i]][a]
+    tnz, tnz_n, act, act_n, act_par = tk.column_pattern(Tt, parent)
     fr_pis = m.frames[plant._closure_frames[0][0]]
     fr_sh = m.frames[plant._closure_frames[1][0]]
     if fr_pis.parentJoint != jid["piston"] or fr_sh.parentJoint != jid["bearing2_shell_z"]:

@@ -245,6 +245,34 @@ def _joint_kind_axis(jm) -> tuple[int, np.ndarray]:
     raise ValueError(f"tree_kernel handles revolute and prismatic joints only, got {name}")
 
 
+def column_pattern(T: np.ndarray, parent: np.ndarray):
+    """The sparsity a tree pass reads of a joint-by-column map T (nj, nr) on a tree
+    (``parent[i] < i``, -1 at a root): per joint i, its nonzero columns
+    (``tnz[i, :tnz_n[i]]``), the columns active at i - its own and its ancestors'
+    (``act[i, :act_n[i]]``) - and, for each of those, whether it is active at the
+    parent (``act_par``, 0/1). All int64 arrays, shapes (nj, nr) and (nj,)."""
+    nj, nr = T.shape
+    tnz = np.zeros((nj, nr), dtype=np.int64)
+    tnz_n = np.zeros(nj, dtype=np.int64)
+    act = np.zeros((nj, nr), dtype=np.int64)
+    act_n = np.zeros(nj, dtype=np.int64)
+    act_par = np.zeros((nj, nr), dtype=np.int64)
+    active = np.zeros((nj, nr), dtype=bool)
+    for i in range(nj):
+        nzc = np.flatnonzero(T[i] != 0.0)
+        tnz_n[i] = nzc.size
+        tnz[i, :nzc.size] = nzc
+        active[i] = T[i] != 0.0
+        if parent[i] >= 0:
+            active[i] |= active[parent[i]]
+        a = np.flatnonzero(active[i])
+        act_n[i] = a.size
+        act[i, :a.size] = a
+        if parent[i] >= 0:
+            act_par[i, :a.size] = active[parent[i]][a]
+    return tnz, tnz_n, act, act_n, act_par
+
+
 def export_tree(plant: CrankSlider, T: np.ndarray | None = None) -> TreeArrays:
     """The plant's Pinocchio model as :class:`TreeArrays` (built once per plant).
 
@@ -290,24 +318,7 @@ def export_tree(plant: CrankSlider, T: np.ndarray | None = None) -> TreeArrays:
         com[i] = ine.lever
         inertia[i] = ine.inertia
     # supports and active columns
-    tnz = np.zeros((nj, nr), dtype=np.int64)
-    tnz_n = np.zeros(nj, dtype=np.int64)
-    act = np.zeros((nj, nr), dtype=np.int64)
-    act_n = np.zeros(nj, dtype=np.int64)
-    act_par = np.zeros((nj, nr), dtype=np.int64)
-    active = np.zeros((nj, nr), dtype=bool)
-    for i in range(nj):
-        nzc = np.flatnonzero(T[i] != 0.0)
-        tnz_n[i] = nzc.size
-        tnz[i, :nzc.size] = nzc
-        active[i] = T[i] != 0.0
-        if parent[i] >= 0:
-            active[i] |= active[parent[i]]
-        a = np.flatnonzero(active[i])
-        act_n[i] = a.size
-        act[i, :a.size] = a
-        if parent[i] >= 0:
-            act_par[i, :a.size] = active[parent[i]][a]
+    tnz, tnz_n, act, act_n, act_par = column_pattern(T, parent)
     frames = [f for pair in plant._closure_frames for f in pair] + \
         [plant.station_frames[k] for k in STATIONS]
     nf = len(frames)
