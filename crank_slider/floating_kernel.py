@@ -42,7 +42,7 @@ import numpy as np
 from . import force_kernels as fk
 from . import reduced_kernel as rkm
 from .force_kernels import OUT_F_PISTON, OUT_TORQUES
-from .reduced_kernel import N_WORKS
+from .reduced_kernel import _PIN, N_WORKS
 from .tree_kernel import (
     TreeArrays,
     TreeWork,
@@ -130,13 +130,14 @@ class FloatingWork(NamedTuple):
 
 
 def floating_arrays(plant: CrankSlider) -> FloatingArrays:
-    """The plant's :class:`FloatingArrays` (built once per plant, ~1 s: finite
-    differences on its Pinocchio model, :func:`crank_slider.floating_frame.build`).
+    """The plant's :class:`FloatingArrays` (built once per plant, from the
+    coefficients :func:`crank_slider.floating_frame.floating_arrays` caches:
+    ~0.1 s of finite differences on its Pinocchio model).
 
     Raises ValueError for a basis the floating-frame coefficients do not cover yet
     (they are built for the default one: crank_modes=5, static_correction="pin",
     rod_modes=0)."""
-    fa = plant.__dict__.get("_floating_arrays")
+    fa = plant.__dict__.get("_floating_kernel_arrays")
     if fa is not None:
         return fa
     from . import floating_frame as ff
@@ -150,7 +151,7 @@ def floating_arrays(plant: CrankSlider) -> FloatingArrays:
                          "static_correction='pin', rod_modes=0 (floating_frame), got "
                          f"crank_modes={spec.crank_modes}, static_correction="
                          f"{spec.static_correction!r}, rod_modes={spec.rod_modes}")
-    fm, tail = ff.build(plant)
+    fm, tail = ff.floating_arrays(plant)
     nf = 2 * int(tail.ints[2])
     c = np.ascontiguousarray
     # the tail's stations are the maps' (floating_rhs writes them): tree_pass skips them
@@ -160,7 +161,7 @@ def floating_arrays(plant: CrankSlider) -> FloatingArrays:
     full = rkm.tree_arrays(plant)
     fa = FloatingArrays(fm, tail, full, full.ints, full.floats, full.dep, full.crank_col,
                         full.p_theta, full.pth_q, full.pm_q)
-    plant.__dict__["_floating_arrays"] = fa
+    plant.__dict__["_floating_kernel_arrays"] = fa
     return fa
 
 
@@ -281,7 +282,7 @@ def floating_rhs(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v, t, y, dy
         theta += tl.p_theta[c] * y[c]
         theta_dot += tl.p_theta[c] * y[nr + c]
     v_p = vt[ip]
-    applied_scalars(consts, gas_tab, t, tw.ang[nst - 1], tw.w_st[nst - 1], v_p, theta,
+    applied_scalars(consts, gas_tab, t, tw.ang[_PIN], tw.w_st[_PIN], v_p, theta,
                     theta_dot, fo)
     f_p = fo[OUT_F_PISTON]
     p_damp = 0.0

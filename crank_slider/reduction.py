@@ -95,11 +95,14 @@ class ModalReduction:
         same model with the crankshaft in the crank frame, to second order in
         its small coordinates (:mod:`crank_slider.floating_kernel`,
         coefficients by :mod:`crank_slider.floating_frame`): max |Mz - Mz_exact|
-        / max |Mz| 5e-7 and bias forces 5.6e-4 of their largest, measured at a
-        1432 rpm cycle's states, and a cheaper right-hand side. Needs
+        / max |Mz| 1.2e-7 and bias forces 8.8e-4 of their largest, measured at
+        a 1432 rpm cycle's states (tests/test_floating_plant.py), and a cheaper
+        right-hand side. Needs
         ``rod_modes=0`` (its tail merges the rod's bending bodies) and, for now,
-        the default basis. The Python right-hand side (``forward_dynamics``,
-        ``simulate(method="DOP853")``) stays exact.
+        the default basis (``crank_modes=5``, ``static_correction="pin"``: the
+        only one its kernel is tested on). The Python right-hand side
+        (``forward_dynamics``, ``simulate(method="DOP853")``) and a forcing that
+        does not compile (``stats["compiled"]`` False) run the exact form.
     """
 
     crank_modes: int = 5
@@ -120,6 +123,11 @@ class ModalReduction:
         if self.form == "floating" and self.rod_modes != 0:
             raise ValueError("form='floating' needs rod_modes=0 (its tail merges the rod's "
                              f"bending bodies), got rod_modes={self.rod_modes}")
+        if self.form == "floating" and (self.crank_modes, self.static_correction) != (5, "pin"):
+            raise ValueError("form='floating' is built and tested for the default basis only: "
+                             "crank_modes=5, static_correction='pin', got crank_modes="
+                             f"{self.crank_modes}, static_correction="
+                             f"{self.static_correction!r}")
 
     def __str__(self) -> str:
         sc = "" if self.static_correction == "none" else f" + static {self.static_correction}"

@@ -381,11 +381,14 @@ def new_work(tr: TreeArrays) -> TreeWork:
     nj, nr, nc = int(tr.ints[0]), int(tr.ints[1]), int(tr.ints[2])
     nf = tr.fr_joint.size
     nk = nr + 3 * nc
+    # stations: the frames after the closures' (tree_pass), at least the plant's five
+    # (the floating-frame tail has none of its own: its maps write them)
+    ns = max(5, nf - int(tr.ints[5]))
     return TreeWork(np.zeros((nj, 3, 3)), np.zeros((nj, 3)), np.zeros((nj, 6)),
                     np.zeros((nj, 6)), np.zeros((nj, 6)), np.zeros((nj, 6, nr)),
                     np.zeros((nj, 6)), np.zeros((nf, 3, 3)), np.zeros((nf, 3)),
                     np.zeros(3 * nc), np.zeros((3 * nc, nr)), np.zeros(3 * nc),
-                    np.zeros(3 * nc), np.zeros(5), np.zeros(5), np.zeros((5, nr)),
+                    np.zeros(3 * nc), np.zeros(ns), np.zeros(ns), np.zeros((ns, nr)),
                     np.zeros(nr), np.zeros((nr, nr)), np.zeros((nk, nk + 1)),
                     np.zeros((nr, 6)), np.zeros(nj), np.zeros(nj), np.zeros((nj, 3)),
                     np.zeros((nj, 3, 3)))

@@ -64,10 +64,31 @@ def test_form_field_is_validated():
         ModalReduction(form="fast")
     with pytest.raises(ValueError, match=r"form='floating' needs rod_modes=0.*rod_modes=1"):
         ModalReduction(form="floating", rod_modes=1)
-    # a basis the floating-frame coefficients are not built for: refused by name
-    pl = CrankSlider(P0, reduction=ModalReduction(crank_modes=4, form="floating"))
-    with pytest.raises(ValueError, match="form='floating' is built for.*crank_modes=4"):
-        ReducedKernel(pl, Forcing(None, 0.0, 0.0, False))
+    # a basis the floating-frame kernel is not built and tested for: refused by name when
+    # the reduction is made (before, only when the first compiled chunk ran: a forcing
+    # that does not compile or method="DOP853" silently ran the exact form)
+    for kw, name in ((dict(crank_modes=4), "crank_modes=4"),
+                     (dict(static_correction="none"), "static_correction='none'")):
+        with pytest.raises(ValueError, match=f"form='floating' is built and tested for the "
+                                             f"default basis only.*{name}"):
+            ModalReduction(form="floating", **kw)
+
+
+def test_the_coefficients_and_the_kernel_arrays_are_cached_apart():
+    # floating_frame.floating_arrays (the coefficients) and floating_kernel.floating_arrays
+    # (the kernel's arrays, built from them) on one plant, in both orders: each returns
+    # its own kind, once per plant, and the kernel's reuses the cached coefficients
+    from crank_slider import floating_frame as ff
+    from crank_slider import floating_kernel as flk
+
+    for first in ("coefficients", "kernel"):
+        pl = CrankSlider(P0, reduction=ModalReduction(form="floating"))
+        if first == "kernel":
+            fa = flk.floating_arrays(pl)
+        fm, tail = ff.floating_arrays(pl)
+        fa = flk.floating_arrays(pl)
+        assert isinstance(fa, flk.FloatingArrays) and fa.fm is fm
+        assert flk.floating_arrays(pl) is fa and ff.floating_arrays(pl)[0] is fm
 
 
 def test_floating_rhs_matches_the_exact_one_along_a_firing_cycle(kernels, cycle):
