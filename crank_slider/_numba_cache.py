@@ -30,6 +30,8 @@ from __future__ import annotations
 
 import hashlib
 import os
+import sys
+import threading
 import time
 import warnings
 from pathlib import Path
@@ -128,20 +130,27 @@ def _locator_class():
 _INSTALLED: list = []
 _STAMPS: dict[tuple[str, ...], str] = {}
 _NOTIFIED: set[str] = set()
-# wall time of numba's compilations in this process (outermost ones: a callee compiled
-# inside its caller's compilation is not counted twice); numba holds one compiler lock
-_COMPILING = {"depth": 0, "since": 0.0, "seconds": 0.0}
+# wall time of numba's compilations per thread (outermost ones: a callee compiled inside
+# its caller's compilation is not counted twice): thread ident -> depth, since, seconds
+_COMPILING: dict[int, dict[str, float]] = {}
+
+
+def _compiling() -> dict[str, float]:
+    return _COMPILING.setdefault(threading.get_ident(), {"depth": 0, "since": 0.0,
+                                                         "seconds": 0.0})
 
 
 def compile_seconds() -> float:
-    """Wall seconds this process has spent so far in numba compilations (of any
-    function, cache misses only), 0 before the first or without numba's event API.
+    """Wall seconds the calling thread has spent so far in numba compilations (of
+    any function, cache misses only), 0 before the first or without numba's event
+    API.
 
     ``simulate``'s wall-clock budget (``max_wall_time``) leaves them out: a first
     run after an install or an edit compiles for minutes, which is not the run's
-    time (:meth:`crank_slider.dynamics.PlantODE.wall_over`).
+    time (:meth:`crank_slider.dynamics.PlantODE.wall_over`). Per thread, so that a
+    run is not given the time another thread's compilation took.
     """
-    c = _COMPILING
+    c = _compiling()
     if c["depth"] > 0:
         return c["seconds"] + (time.perf_counter() - c["since"])
     return c["seconds"]
@@ -155,7 +164,7 @@ def _compile_listener():
 
     class CompileNotice(event.Listener):
         def on_start(self, ev):
-            c = _COMPILING
+            c = _compiling()
             c["depth"] += 1
             if c["depth"] == 1:
                 c["since"] = time.perf_counter()
@@ -165,12 +174,18 @@ def _compile_listener():
             if pkg is None or _NOTIFIED:
                 return
             _NOTIFIED.add(pkg)
-            # attributed to the package, not to the line of numba that fires the event
-            warnings.warn_explicit(COMPILE_NOTICE.format(pkg=os.path.basename(pkg)),
-                                   KernelCompileNotice, pkg, 0, module=os.path.basename(pkg))
+            # attributed to the package, not to the line of numba that fires the event;
+            # a listener must not raise into numba's compilation (warnings turned into
+            # errors, e.g. python -W error): then one line on stderr instead
+            msg = COMPILE_NOTICE.format(pkg=os.path.basename(pkg))
+            try:
+                warnings.warn_explicit(msg, KernelCompileNotice, pkg, 0,
+                                       module=os.path.basename(pkg))
+            except Warning:
+                sys.stderr.write(f"{KernelCompileNotice.__name__}: {msg}\n")
 
         def on_end(self, ev):
-            c = _COMPILING
+            c = _compiling()
             c["depth"] = max(0, c["depth"] - 1)
             if c["depth"] == 0:
                 c["seconds"] += time.perf_counter() - c["since"]
@@ -201,6 +216,12 @@ def import_numba():
     import numba
 
     if not _INSTALLED:
+        # the compile listener (notice, compile_seconds) does not depend on the locator
+        try:
+            ev, listener = _compile_listener()
+            ev.register("numba:compile", listener)
+        except (ImportError, AttributeError):  # numba without its event API: no notice
+            pass
         try:
             impl, cls = _locator_class()
         except (ImportError, AttributeError):
@@ -208,11 +229,6 @@ def import_numba():
             return numba
         _INSTALLED.append((impl, cls))
         impl._locator_classes.insert(0, cls)
-        try:
-            ev, listener = _compile_listener()
-            ev.register("numba:compile", listener)
-        except (ImportError, AttributeError):  # numba without its event API: no notice
-            pass
     return numba
 
 

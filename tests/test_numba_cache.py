@@ -118,10 +118,11 @@ def test_a_compilation_says_so_once_and_a_cache_load_does_not(tmp_path):
     assert "KernelCompileNotice" not in second.stderr, second.stderr
 
 
-def test_compile_time_is_counted_once_and_a_cache_load_not():
-    # compile_seconds: the wall time of numba's compilations in this process (simulate's
-    # wall-clock budget leaves it out). A fresh function (no disk cache) compiled here
-    # adds between 0 and the call's own wall time; calling it again adds nothing
+def test_compile_time_is_counted_once_per_compilation_and_per_thread():
+    # compile_seconds: the wall time of numba's compilations in the calling thread
+    # (simulate's wall-clock budget leaves it out). A fresh function (no disk cache)
+    # compiled here adds between 0 and the call's own wall time; calling it again adds
+    # nothing; another thread's compilation adds nothing to this thread's count
     import time
 
     numba = _numba_cache.import_numba()
@@ -142,6 +143,19 @@ def test_compile_time_is_counted_once_and_a_cache_load_not():
     h(x)
     assert _numba_cache.compile_seconds() == c1
 
+    import threading
+
+    @numba.njit
+    def h2(x):
+        return x.sum() * 2.0
+
+    seen = []
+    th = threading.Thread(target=lambda: (h2(x), seen.append(_numba_cache.compile_seconds())))
+    th.start()
+    th.join()
+    assert seen and seen[0] > 0.0  # it compiled there
+    assert _numba_cache.compile_seconds() == c1  # and not here
+
 
 def test_the_wall_budget_leaves_compilations_out():
     # PlantODE.wall_over: past the deadline by wall time, not once the time numba spent
@@ -159,11 +173,11 @@ def test_the_wall_budget_leaves_compilations_out():
     assert not ode.wall_over()
     time.sleep(0.1)
     assert ode.wall_over()
-    _numba_cache._COMPILING["seconds"] += 0.2  # as if 0.2 s of it had been compiling
+    _numba_cache._compiling()["seconds"] += 0.2  # as if 0.2 s of it had been compiling
     try:
         assert not ode.wall_over()
     finally:
-        _numba_cache._COMPILING["seconds"] -= 0.2
+        _numba_cache._compiling()["seconds"] -= 0.2
 
 
 @pytest.mark.slow
@@ -193,3 +207,17 @@ def test_a_first_run_that_compiles_is_not_cut_by_the_wall_budget(tmp_path):
     # it compiled after the budget's clock started, for longer than the budget
     assert starts == 1 and compiling > 10.0, out.stdout
     assert status == 0, out.stdout
+
+
+def test_a_compilation_under_warnings_as_errors_says_so_on_stderr(tmp_path):
+    # a listener must never raise into numba's compilation: with warnings turned into
+    # errors (python -W error) the notice goes to stderr and the call returns its value
+    _package(tmp_path)
+    env = dict(os.environ, PYTHONPATH=f"{tmp_path}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    env.pop("NUMBA_CACHE_DIR", None)
+    out = subprocess.run([sys.executable, "-W", "error", "-c",
+                          "from pkgx.a import f; print(f(1.0))"],
+                         env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert float(out.stdout.split()[-1]) == 3.0
+    assert "KernelCompileNotice: compiling the numba kernels of pkgx" in out.stderr
