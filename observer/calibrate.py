@@ -61,8 +61,9 @@ no load unless a ``T_load`` column says otherwise):
    several % off). Derivatives by three-point finite differences
    (:func:`observer.pipeline.finite_difference_derivatives`; their rounding
    is 1e-8 of theta_dd's RMS even at 0.1 deg per row: 5e-6 against 426
-   rad/s^2 at 700 rpm) on rows at most 0.5 deg apart: a finer record is
-   thinned to every k-th row first (:func:`_fit_decimation`), because the
+   rad/s^2 at 700 rpm) on rows 0.25-0.5 deg apart or coarser: a record
+   finer than 0.25 deg is thinned to every k-th row first
+   (:func:`_fit_decimation`), because the
    edge counter's quantization does not stay out of the band at fine rows.
    Measured at 1432 rpm, elastic plant, 80 MHz counter: the band-passed
    theta_dd of y2 is off by 15.5 rad/s^2 RMS at 0.1 deg per row against
@@ -601,14 +602,17 @@ def _band_layout(t: np.ndarray, y1: np.ndarray, band_orders) -> tuple[float, flo
     return lo, hi, rows_per_cycle, trim
 
 
-#: the inertia fit differentiates rows at most 0.5 deg apart (rows per 720 deg); a
-#: finer record is thinned first (:func:`_fit_decimation`)
-FIT_MAX_ROWS_PER_CYCLE = 1440.0
+#: the inertia fit thins a record to every k-th row, the largest k that leaves at least
+#: this many rows per 720 deg (0.5 deg a row): rows finer than 0.25 deg are thinned
+#: to 0.25-0.5 deg (:func:`_fit_decimation`)
+FIT_MIN_ROWS_PER_CYCLE = 1440.0
 
 
 def _fit_decimation(rows_per_cycle: float) -> int:
-    """k >= 1: the inertia fit uses every k-th row, so that its rows are at most
-    ``FIT_MAX_ROWS_PER_CYCLE`` per cycle (0.1 deg per row: every 5th).
+    """k >= 1: the inertia fit uses every k-th row, the largest k that leaves at
+    least ``FIT_MIN_ROWS_PER_CYCLE`` rows per cycle, i.e. rows at most 0.5 deg
+    apart (0.1 deg per row: every 5th; 0.05 deg: every 10th; 0.25 deg and
+    coarser: every row).
 
     Three-point theta_dd amplifies the edge counter's time quantization as
     1 / dt^2, and at fine rows it does not stay out of the fit's band (module
@@ -617,7 +621,7 @@ def _fit_decimation(rows_per_cycle: float) -> int:
     theta_dd of k rad a row is low by k^2 / 12, 0.14 % at the band's top order
     (30 per cycle) at 0.5 deg against 0.57 % at 1 deg.
     """
-    return max(1, int(rows_per_cycle // FIT_MAX_ROWS_PER_CYCLE))
+    return max(1, int(rows_per_cycle // FIT_MIN_ROWS_PER_CYCLE))
 
 
 def _inertia_regression(t, th, phi, p_gas, t_load, tab, i_start, band, rows_per_cycle, trim):

@@ -353,9 +353,9 @@ def _inertia_from_record(ctx: _Context) -> tuple[float | None, dict]:
     The regression of :func:`observer.calibrate.fit_inertia` (the nominal
     model's first row, eq. 13, band-passed over cycle orders 6..30 so that the
     mean friction and its slow change drop out), on the record as it is,
-    fired or not, on rows at most 0.5 deg apart (a finer record thinned to
-    every k-th row, ``inertia_fit_row_step``: :func:`observer.calibrate.
-    _fit_decimation`): theta and the throw angle from the nominal's measured
+    fired or not, on rows at most 0.5 deg apart (a record finer than 0.25 deg
+    thinned to every k-th row, ``inertia_fit_row_step``: :func:`observer.
+    calibrate._fit_decimation`): theta and the throw angle from the nominal's measured
     states x_m = Cbar^-1 y, the rod, piston, gas and gravity terms from the
     nominal's own rigid model (its masses, the engine file's geometry), the
     record's pressure and load. Nothing but the record and the engine file is

@@ -307,10 +307,11 @@ def test_crank_inertia_fitted_to_the_record_and_then_the_static_correction(run2)
 def test_crank_inertia_fit_on_realistic_tenth_degree_rows(run2, monkeypatch):
     # a bench's 0.1-deg rows with the edges timed by an 80 MHz counter (the realistic
     # sensors). Three-point theta_ddot amplifies the counter's quantization as 1 / dt^2,
-    # and at 0.1 deg it reached the fit's band: on this run the fit read +2.1 % (the
-    # 1-deg rows +0.8 %), on the method study's (dynamometer) run it was uncertain by
-    # 7.9 % and refused (measured). The fit now thins rows finer than 0.5 deg
-    # (observer.calibrate._fit_decimation): every 5th row here
+    # and at 0.1 deg it reached the fit's band: on this run the fit read +2.1 % at
+    # nominal factor 1 (+2.4 % at 0.8, README; the 1-deg rows +0.8 %), on the method
+    # study's (dynamometer) run it was uncertain by 7.9 % and refused (measured). The
+    # fit now thins rows finer than 0.25 deg (observer.calibrate._fit_decimation):
+    # every 5th row here
     from observer import calibrate
 
     rec, _ = acquire(run2.sim, AcquisitionSettings.realistic(0.1, seed=5), gas="default",
@@ -334,8 +335,9 @@ def test_crank_inertia_fit_on_realistic_tenth_degree_rows(run2, monkeypatch):
     # unthinned 1.50 %)
     assert d["inertia_stderr_kg_m2"] <= 1.5 * d1["inertia_stderr_kg_m2"], (d, d1)
     # without the thinning the same rows read the inertia off the 1-deg fit by more than
-    # the 0.6 % above (measured 1.25 %): the thinning is what passes above
-    monkeypatch.setattr(calibrate, "FIT_MAX_ROWS_PER_CYCLE", math.inf)
+    # 1.5 x the 0.6 % the thinned rows meet (measured 1.25 %): the thinning is what
+    # passes above
+    monkeypatch.setattr(calibrate, "FIT_MIN_ROWS_PER_CYCLE", math.inf)
     d0 = estimate(rec, P0, nominal_factor=0.8).diagnostics
     assert d0["inertia_fit_row_step"] == 1
     assert abs(d0["inertia_fitted_kg_m2"] / fit1 - 1.0) > 0.009, d0["inertia_fitted_kg_m2"]
