@@ -265,15 +265,18 @@ def test_observer_eps_fe_on_the_reduced_plant_within_0_01_of_the_full():
     # sliding-mode observer on the 20 %-low nominal model): eps_fe (RMS of
     # T_fe - T_fa over RMS of T_fa, last cycle) when the observer reads the
     # reduced plant's sensors within 0.01 of its value on the full plant's
-    # (issue 12)
+    # (issue 12), in both forms of the reduced plant (measured by a script:
+    # 0.08233 / 0.12226 floating, 0.08233 / 0.12227 exact, 0.08265 / 0.12269 full)
     from observer.cases import accuracy_table, run_case
 
+    forms = {"exact": "modal", "floating": ModalReduction(form="floating")}
     for case in (1, 2):
         eps = {}
-        for red in (None, "modal"):
+        for name, red in (("full", None), *forms.items()):
             res = run_case(case, reduction=red)
-            eps[red] = accuracy_table(res)["T_fe"]["vs_T_fa"]
-        assert abs(eps["modal"] - eps[None]) < 0.01, (case, eps)
+            eps[name] = accuracy_table(res)["T_fe"]["vs_T_fa"]
+        for name in forms:
+            assert abs(eps[name] - eps["full"]) < 0.01, (case, name, eps)
 
 
 @pytest.mark.slow
