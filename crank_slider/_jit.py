@@ -85,3 +85,28 @@ def compile_functions(functions: Iterable[Callable], *, overrides: dict[str, Any
         if overrides:
             scope.update(overrides)
     return compiled
+
+
+def without_refcounts() -> dict[str, Any]:
+    """``numba.njit`` options that compile a function without numba's runtime (NRT):
+    no reference counting of the arrays it touches, and so no array it could
+    allocate (``np.empty`` and the like do not compile there; a slice or a row of an
+    argument still does).
+
+    Why: every array inside a tuple argument (``TreeArrays``, ``TreeWork``: 30-40
+    arrays each) is reference-counted with an atomic increment and decrement on each
+    call and each inlined call. In the floating form's right-hand side those atomics
+    took ~29 % of the loop's samples (perf), and compiling it without them made the
+    RK4 loop 1.35x faster (in one process, against the same source with them;
+    results equal to 3e-12 of the state: fast-math's operation order).
+
+    ``_nrt`` is numba's own target option (numba.core.options.DefaultOptions; its
+    tests and its maintainers' refcount benchmarks use it). Where a numba release
+    does not have it, the options are empty and the functions compile with the
+    runtime, as before: slower, the same results.
+    """
+    try:
+        from numba.core.options import DefaultOptions
+    except ImportError:  # pragma: no cover - numba layout changed
+        return {}
+    return {"_nrt": False} if hasattr(DefaultOptions, "_nrt") else {}

@@ -7,7 +7,8 @@ kinematics and inertia of the crankshaft in the crank frame
 replaced by its Taylor coefficients in the small crank coordinates zc, the
 rod, shell and piston run as a 15-joint "tail" tree whose virtual joints
 follow the crank pin and journal 2 to second order). Selected by
-``ModalReduction(form="floating")``; :class:`~crank_slider.reduced_kernel.ReducedKernel`
+``ModalReduction(form="floating")``, and by the default ``form="auto"`` on the default
+basis; :class:`~crank_slider.reduced_kernel.ReducedKernel`
 then runs :func:`floating_rhs` in the same compiled RK4 loop
 (``reduced_kernel.rk4_steps_signals`` compiled again with this module's
 right-hand side, full-state rows and signal row: one definition of the loop
@@ -46,10 +47,10 @@ from .reduced_kernel import _PIN, N_WORKS
 from .tree_kernel import (
     TreeArrays,
     TreeWork,
-    mass_reduced,
+    mass_reduced_into,
     new_work,
     nle_reduced,
-    reduced_accelerations,
+    reduced_accelerations_into,
     tree_pass,
 )
 from .tree_kernel import energies as tree_energies
@@ -63,6 +64,7 @@ __all__ = ["FloatingArrays", "FloatingWork", "floating_arrays", "new_floating_wo
 applied_scalars = fk.applied_scalars  # the compiled versions replace these in kernels()
 force_powers = fk.force_powers
 _full_row = rkm._full_row
+joint_state = rkm.joint_state
 signal_row = rkm.signal_row
 
 
@@ -105,7 +107,9 @@ class FloatingWork(NamedTuple):
     and rates. hz, hd (nv nci,), hs (nst nci,): the second-order maps times zc /
     zc_dot. mcl (ncu ncu,): Mc(zc) flattened. u, cor (ncu,): crank-part
     velocities and Coriolis terms. Mu (nci ncu,) scratch. y (2 nr,): (z, z_dot)
-    of the last evaluation.
+    of the last evaluation. jb (nr, 6), Y (3 nc + 1, nr): the scratch of
+    ``tree_kernel.mass_reduced_into`` and ``reduced_accelerations_into`` (floating_rhs is
+    compiled without numba's runtime, so it cannot allocate it).
     """
 
     tail: TreeWork
@@ -127,6 +131,8 @@ class FloatingWork(NamedTuple):
     cor: np.ndarray
     Mu: np.ndarray
     y: np.ndarray
+    jb: np.ndarray
+    Y: np.ndarray
 
 
 def floating_arrays(plant: CrankSlider) -> FloatingArrays:
@@ -169,12 +175,13 @@ def new_floating_work(fa: FloatingArrays) -> FloatingWork:
     """Fresh scratch for :class:`FloatingArrays` ``fa``."""
     fm = fa.fm
     tw = new_work(fa.tail)
-    nt, nr = int(fa.tail.ints[0]), int(fa.tail.ints[1])
+    nt, nr, nc3 = int(fa.tail.ints[0]), int(fa.tail.ints[1]), 3 * int(fa.tail.ints[2])
     nci, ncu, nv, nst = fm.CI.size, fm.CU.size, fm.vrow.size, fm.st0.size
     z = np.zeros
     return FloatingWork(tw, tw.G, tw.jz, tw.res, tw.ang, tw.w_st, z(nt), z(nt), z(nt),
                         z(nci), z(nci), z(nv * nci), z(nv * nci), z(nst * nci),
-                        z(ncu * ncu), z(ncu), z(ncu), z(nci * ncu), z(2 * nr))
+                        z(ncu * ncu), z(ncu), z(ncu), z(nci * ncu), z(2 * nr), z((nr, 6)),
+                        z((nc3 + 1, nr)))
 
 
 def floating_rhs(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v, t, y, dy):
@@ -213,16 +220,10 @@ def floating_rhs(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v, t, y, dy
     for k in range(nci):
         zc[k] = y[CI[k]]
         zcd[k] = y[nr + CI[k]]
-    # the tail's plain joints (unit rows of T)
+    # the tail's plain joints (unit rows of T); the virtual joints' rows are rewritten
+    # below, so their entries here are the last call's, overwritten
+    joint_state(tl, y, qt, vt)
     for i in range(nj):
-        s = 0.0
-        sd = 0.0
-        for kk in range(tl.tnz_n[i]):
-            c = tl.tnz[i, kk]
-            s += T[i, c] * y[c]
-            sd += T[i, c] * y[nr + c]
-        qt[i] = s
-        vt[i] = sd
         qb[i] = 0.0
     # the virtual joints: xi(zc) to second order, their rows of T = d xi / d z, bias
     X2 = fm.X2
@@ -297,7 +298,7 @@ def floating_rhs(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v, t, y, dy
         tau_z[a] = s + cd + T[ip, a] * f_p
         p_damp += y[nr + a] * cd
     nle_reduced(tl, tw, hj)
-    mass_reduced(tl, tw)
+    mass_reduced_into(tl, tw, w.jb)
     # the crankshaft: Mc(zc) = Mc0 + sum zc_k Mc1_k (+ H00 on [0, 0]), its Coriolis terms
     for i in range(ncu):
         u[i] = y[nr + CU[i]]
@@ -367,7 +368,7 @@ def floating_rhs(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v, t, y, dy
     w_h[ic] += -(gl0 * (-s1) + gl1 * s0)
     for k in range(nci):
         w_h[CI[k]] += -(gl0 * S1[0, k] + gl1 * S1[1, k] + gl2 * S1[2, k])
-    info = reduced_accelerations(tl, tw, tau_z, zdd, lam)
+    info = reduced_accelerations_into(tl, tw, tau_z, zdd, lam, w.Y)
     for c in range(nr):
         dy[c] = y[nr + c]
         dy[nr + c] = zdd[c]
@@ -380,18 +381,7 @@ def floating_full_row(tr, q, v, zdd, y, dy, yf, ff):
     """``reduced_kernel._full_row`` for :func:`floating_rhs`: the plant's joint state
     q = T z, v = T z_dot (into q, v) first, then the full state and derivative rows."""
     full = tr.full
-    nj = full.ints[0]
-    nr = full.ints[1]
-    T = full.T
-    for i in range(nj):
-        s = 0.0
-        sd = 0.0
-        for kk in range(full.tnz_n[i]):
-            c = full.tnz[i, kk]
-            s += T[i, c] * y[c]
-            sd += T[i, c] * y[nr + c]
-        q[i] = s
-        v[i] = sd
+    joint_state(full, y, q, v)
     _full_row(full, q, v, zdd, y, dy, yf, ff)
 
 
@@ -509,29 +499,37 @@ def _assemble(numba, rks, fks, options, *, inline_tree: bool = True, suffix: str
     """The floating form's kernels by ``ReducedKernel``'s names, compiled (numba given)
     or plain Python: this module's functions, and ``reduced_kernel``'s RK4 loop and
     signal row calling them. ``inline_tree``: floating_rhs calls copies of the tree
-    kernels (tree_pass, nle_reduced, mass_reduced, reduced_accelerations) compiled
+    kernels (tree_pass, nle_reduced, mass_reduced_into, reduced_accelerations_into) compiled
     inline (numba IR), not the shared dispatchers. ``suffix`` names a variant's copies
     (numba's disk cache keys on the qualified name)."""
     own = {}
     base = {"applied_scalars": fks["applied_scalars"], "force_powers": fks["force_powers"],
-            "_full_row": rks["_full_row"]}
+            "_full_row": rks["_full_row"], "joint_state": rks["joint_state"]}
+    # the right-hand side, its rows and the tree copies it inlines allocate nothing: they
+    # compile without numba's reference counting (_jit.without_refcounts: 1.35x on the
+    # RK4 loop); the loops, which allocate their scratch, keep it
+    lean = None
+    if numba is not None:
+        from ._jit import without_refcounts
+
+        lean = dict(options or {}, **without_refcounts())
     if inline_tree and numba is not None:
         from . import tree_kernel as tk
 
         tree = {}
-        for f in (tk.tree_pass, tk.nle_joint, tk.nle_reduced, tk.mass_reduced,
-                  tk.reduced_accelerations):
+        for f in (tk.tree_pass, tk.nle_joint, tk.nle_reduced, tk.mass_reduced_into,
+                  tk.reduced_accelerations_into):
             tree[f.__name__] = _copy(f.py_func, {}, "_inline" + suffix, numba,
-                                     dict(options or {}, inline="always"))
+                                     dict(lean, inline="always"))
         for f in tree.values():  # nle_reduced calls nle_joint: its inline copy
             f.py_func.__globals__.update(tree)
         base.update(tree)
     for f in (floating_rhs, floating_full_row, floating_station_accelerations,
               floating_energies):
-        own[f.__name__] = _copy(f, base, suffix, numba, options)
+        own[f.__name__] = _copy(f, base, suffix, numba, lean)
     row = _copy(rkm.signal_row, {"station_accelerations": own["floating_station_accelerations"],
                                  "energies": own["floating_energies"]}, "_floating" + suffix,
-                numba, options)
+                numba, lean)
     loop_names = {"reduced_rhs": own["floating_rhs"], "_full_row": own["floating_full_row"],
                   "signal_row": row, "_stage_failure": rks["_stage_failure"]}
     steps_sig = _copy(rkm.rk4_steps_signals, loop_names, "_floating" + suffix, numba, options)
@@ -566,6 +564,7 @@ def kernels() -> dict | None:
 
 def python_kernels() -> dict:
     """:func:`kernels` as plain Python (numba missing: slow, the same results)."""
-    rks = {n: getattr(rkm, n) for n in ("_full_row", "_stage_failure", "hermite_eval")}
+    rks = {n: getattr(rkm, n) for n in ("_full_row", "_stage_failure", "hermite_eval",
+                                        "joint_state")}
     fks = {"applied_scalars": fk.applied_scalars, "force_powers": fk.force_powers}
     return _assemble(None, rks, fks, None)

@@ -81,12 +81,11 @@ applied_scalars = fk.applied_scalars  # the compiled versions replace these two 
 force_powers = fk.force_powers
 
 
-def reduced_rhs(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v, t, y, dy):
-    """dy = f(t, y) of the reduced plant, y = (z (nr), z_dot (nr), works (9)); returns
-    0, or the singular pivot of the KKT matrix (> 0). q, v (nj,) scratch."""
+def joint_state(tr, y, q, v):
+    """q = T z, v = T z_dot (tr's nj joints) of y = (z (nr), z_dot (nr), ...), over the
+    nonzeros of T (``tr.tnz``); compiled inline into its callers."""
     nj = tr.ints[0]
     nr = tr.ints[1]
-    ip = tr.ints[4]
     T = tr.T
     for i in range(nj):
         s = 0.0
@@ -97,6 +96,15 @@ def reduced_rhs(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v, t, y, dy)
             sd += T[i, c] * y[nr + c]
         q[i] = s
         v[i] = sd
+
+
+def reduced_rhs(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v, t, y, dy):
+    """dy = f(t, y) of the reduced plant, y = (z (nr), z_dot (nr), works (9)); returns
+    0, or the singular pivot of the KKT matrix (> 0). q, v (nj,) scratch."""
+    nr = tr.ints[1]
+    ip = tr.ints[4]
+    T = tr.T
+    joint_state(tr, y, q, v)
     tree_pass(tr, q, v, w)
     theta = 0.0
     theta_dot = 0.0
@@ -431,10 +439,11 @@ def kernels() -> dict | None:
         from . import tree_kernel as _tk  # numba is there: its fast-math set is defined
 
         _COMPILED = _jit.compile_functions(
-            [reduced_rhs, rk4_steps, rk4_steps_signals, signals_at, signal_row, _full_row,
-             hermite_eval, _stage_failure],
+            [joint_state, reduced_rhs, rk4_steps, rk4_steps_signals, signals_at, signal_row,
+             _full_row, hermite_eval, _stage_failure],
             overrides={"applied_scalars": fks["applied_scalars"],
                        "force_powers": fks["force_powers"]},
+            inline=("joint_state",),
             # the tree kernels' fast-math set (no no-NaN / no-Inf assumption: a
             # non-finite state stays detectable): 28.4-29.5 against 33.1 us CPU a
             # right-hand side in the RK4 loop (A/B in one process, best of 100)

@@ -38,7 +38,8 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["TreeArrays", "TreeWork", "export_tree", "new_work", "tree_pass", "nle_reduced",
            "dynamics_at", "project_state",
-           "mass_reduced", "reduced_accelerations", "energies", "station_accelerations",
+           "mass_reduced", "mass_reduced_into", "reduced_accelerations",
+           "reduced_accelerations_into", "energies", "station_accelerations",
            "numba_available", "KIND_REVOLUTE", "KIND_PRISMATIC"]
 
 KIND_REVOLUTE = 0
@@ -749,18 +750,26 @@ def nle_reduced(tr, w, hj):
 @_njit
 def mass_reduced(tr, w):
     """w.Mz = T^T M T (nr, nr) at the last :func:`tree_pass`: the sum over bodies of
-    (J_b T)^T I_b (J_b T), on each body's active columns (kg m^2, kg).
+    (J_b T)^T I_b (J_b T), on each body's active columns (kg m^2, kg):
+    :func:`mass_reduced_into` with scratch of its own."""
+    return mass_reduced_into(tr, w, np.empty((tr.ints[1], 6)))
+
+
+@_njit_inline
+def mass_reduced_into(tr, w, jbw):
+    """:func:`mass_reduced` with its scratch ``jbw`` (nr, 6) given: for a caller
+    compiled without numba's reference counting, which cannot allocate
+    (:mod:`crank_slider.floating_kernel`).
 
     Each body's active columns of J_b T and their momenta are gathered into
-    contiguous (columns, 6) rows first, so the pair products read unit-stride
-    rows (22 % faster than reading ``w.Jr`` across its column stride, measured
-    in one process, bitwise-close results)."""
+    contiguous (columns, 6) rows first (in ``jbw``, ``w.mom``), so the pair products
+    read unit-stride rows (22 % faster than reading ``w.Jr`` across its column
+    stride, measured in one process, bitwise-close results)."""
     nj = tr.ints[0]
     nr = tr.ints[1]
     Mz = w.Mz
     Jr = w.Jr
     mom = w.mom
-    jb = np.empty((nr, 6))
     for a in range(nr):
         for b in range(nr):
             Mz[a, b] = 0.0
@@ -775,12 +784,12 @@ def mass_reduced(tr, w):
             c = tr.act[i, kk]
             j0, j1, j2 = Jr[i, 0, c], Jr[i, 1, c], Jr[i, 2, c]
             j3, j4, j5 = Jr[i, 3, c], Jr[i, 4, c], Jr[i, 5, c]
-            jb[kk, 0] = j0
-            jb[kk, 1] = j1
-            jb[kk, 2] = j2
-            jb[kk, 3] = j3
-            jb[kk, 4] = j4
-            jb[kk, 5] = j5
+            jbw[kk, 0] = j0
+            jbw[kk, 1] = j1
+            jbw[kk, 2] = j2
+            jbw[kk, 3] = j3
+            jbw[kk, 4] = j4
+            jbw[kk, 5] = j5
             h = _momentum(m, cx, cy, cz, Ic, j0, j1, j2, j3, j4, j5)
             for a in range(6):
                 mom[kk, a] = h[a]
@@ -789,8 +798,8 @@ def mass_reduced(tr, w):
             m0, m1, m2 = mom[kb, 0], mom[kb, 1], mom[kb, 2]
             m3, m4, m5 = mom[kb, 3], mom[kb, 4], mom[kb, 5]
             for ka in range(kb + 1):
-                Mz[tr.act[i, ka], cb] += (jb[ka, 0] * m0 + jb[ka, 1] * m1 + jb[ka, 2] * m2
-                                          + jb[ka, 3] * m3 + jb[ka, 4] * m4 + jb[ka, 5] * m5)
+                Mz[tr.act[i, ka], cb] += (jbw[ka, 0] * m0 + jbw[ka, 1] * m1 + jbw[ka, 2] * m2
+                                          + jbw[ka, 3] * m3 + jbw[ka, 4] * m4 + jbw[ka, 5] * m5)
     for b in range(nr):
         for a in range(b):
             # act is ascending, so only Mz[a, b] with a <= b was filled
@@ -800,6 +809,16 @@ def mass_reduced(tr, w):
 
 @_njit
 def reduced_accelerations(tr, w, tau_z, zdd, lam):
+    """The reduced KKT solve at the last :func:`tree_pass`, :func:`nle_reduced` and
+    :func:`mass_reduced` (:func:`reduced_accelerations_into`, with scratch of its own):
+    writes zdd (nr,) and lam (3 nc,); returns 0, or k > 0 if Mz (k <= nr) or the Schur
+    matrix is singular."""
+    return reduced_accelerations_into(tr, w, tau_z, zdd, lam,
+                                      np.empty((3 * tr.ints[2] + 1, tr.ints[1])))
+
+
+@_njit_inline
+def reduced_accelerations_into(tr, w, tau_z, zdd, lam, Yw):
     """The reduced KKT solve at the last :func:`tree_pass`, :func:`nle_reduced` and
     :func:`mass_reduced`:
 
@@ -814,7 +833,8 @@ def reduced_accelerations(tr, w, tau_z, zdd, lam):
     :func:`~crank_slider.reduction.reduced_dynamics_reference` returns it);
     returns 0, or k > 0 if Mz (k <= nr) or the Schur matrix is singular.
     L^-1 [Gz^T | f] is kept as rows (one per closure row and f), so every
-    inner product runs over unit-stride memory.
+    inner product runs over unit-stride memory: ``Yw`` (3 nc + 1, nr), given (as
+    :func:`mass_reduced_into`'s scratch).
     """
     nr = tr.ints[1]
     nc3 = 3 * tr.ints[2]
@@ -839,9 +859,8 @@ def reduced_accelerations(tr, w, tau_z, zdd, lam):
             L[i, j] = s * inv
     # Y[c] = L^-1 (row c of Gz, c < nc3; f = tau_z - h, c = nc3), as rows
     m = nc3 + 1
-    Y = np.empty((m, nr))
     for c in range(m):
-        yc = Y[c]
+        yc = Yw[c]
         for i in range(nr):
             s = w.G[c, i] if c < nc3 else tau_z[i] - w.h[i]
             Li = L[i]
@@ -849,11 +868,11 @@ def reduced_accelerations(tr, w, tau_z, zdd, lam):
                 s -= Li[k] * yc[k]
             yc[i] = s / Li[i]
     # Schur system S lam = b - Y_G^T y_f, S = Y_G^T Y_G (in rows nr.. of the scratch)
-    yf = Y[nc3]
+    yf = Yw[nc3]
     for a in range(nc3):
-        ya = Y[a]
+        ya = Yw[a]
         for b in range(nc3):
-            yb = Y[b]
+            yb = Yw[b]
             s = 0.0
             for i in range(nr):
                 s += ya[i] * yb[i]
@@ -871,7 +890,7 @@ def reduced_accelerations(tr, w, tau_z, zdd, lam):
         zdd[i] = yf[i]
     for a in range(nc3):
         la = S[a, nc3]
-        ya = Y[a]
+        ya = Yw[a]
         for i in range(nr):
             zdd[i] += ya[i] * la
         lam[a] = -la
