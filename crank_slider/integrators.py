@@ -602,9 +602,13 @@ class CompiledRK4(_CompiledKernelCache):
         chunks whose step ``align_outputs`` chose so that every output time inside the
         chunk is a step end (the step, and so the trajectory, then depends on the
         output grid: by ~2.5e-4 of the modal amplitudes at 1432 rpm, within the
-        accuracy criterion's 1e-3)."""
+        accuracy criterion's 1e-3), and ``form``: the right-hand side the compiled chunks
+        ran ("exact" or "floating", ``ModalReduction.kernel_form``)."""
         out = super().run_info(ode)
         out["aligned_steps"] = int(ode.__dict__.get("_rk4_aligned_chunks", 0))
+        reduction = getattr(ode.plant, "reduction", None)
+        if reduction is not None:
+            out["form"] = reduction.kernel_form
         return out
 
     def _unsuitable(self, plant) -> str | None:

@@ -150,9 +150,10 @@ class CrankSlider:
         component-mode (Ritz) reduction, :mod:`crank_slider.reduction` (5
         crankshaft modes and a static correction for the crank-pin force, of
         the same Pinocchio model, the closures kept; no rod mode by default
-        since issue 12's second round); a
-        :class:`~crank_slider.reduction.ModalReduction` chooses the modes.
-        Elastic plant only.
+        since issue 12's second round), run in its floating-frame form
+        (``ModalReduction.form`` "auto", since issue 12's seventh round); a
+        :class:`~crank_slider.reduction.ModalReduction` chooses the modes and
+        the form. Elastic plant only.
 
     Attributes
     ----------

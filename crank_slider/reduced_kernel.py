@@ -24,7 +24,8 @@ The functions are plain Python over arrays that numba compiles
 the force kernel of :mod:`crank_slider.force_kernels`); :class:`ReducedKernel`
 holds one plant's exported arrays, a packed forcing and the scratch space.
 
-With ``ModalReduction(form="floating")`` :class:`ReducedKernel` runs the same
+With the floating form (``ModalReduction(form="floating")``, and ``form="auto"``,
+the default, on the default basis) :class:`ReducedKernel` runs the same
 loops (:func:`rk4_steps_signals`, :func:`signal_row`, compiled again by
 :func:`crank_slider.floating_kernel.kernels`) on
 :func:`crank_slider.floating_kernel.floating_rhs`, the same reduced model with
@@ -531,7 +532,7 @@ class ReducedKernel:
     form : {"exact", "floating"}
         The right-hand side the kernels run: :func:`reduced_rhs` on the plant's
         tree, or :func:`crank_slider.floating_kernel.floating_rhs` (the plant's
-        ``ModalReduction(form=...)``).
+        ``ModalReduction(form=...).kernel_form``).
     compiled : bool
         Whether numba compiled the kernels (else the same functions run in Python).
     """
@@ -542,8 +543,9 @@ class ReducedKernel:
         self.plant = plant
         self.forcing = forcing
         self.cf = _compiled_forcing(plant, forcing)
-        #: "exact" or "floating": the right-hand side the loops run (ModalReduction.form)
-        self.form = getattr(plant.reduction, "form", "exact")
+        #: "exact" or "floating": the right-hand side the loops run
+        #: (ModalReduction.kernel_form: its ``form``, "auto" resolved)
+        self.form = plant.reduction.kernel_form
         if self.form == "floating":
             from . import floating_kernel as flk
 

@@ -58,7 +58,7 @@ __all__ = ["ModalReduction", "ReducedBasis", "build_basis", "reduced_dynamics",
            "reduced_coupled_modes"]
 
 StaticCorrection = Literal["none", "pin"]
-Form = Literal["exact", "floating"]
+Form = Literal["auto", "exact", "floating"]
 
 
 @dataclass(frozen=True)
@@ -87,17 +87,25 @@ class ModalReduction:
         the fifth coupled frequency 1.8 % high without, 0.09 % with; it adds
         one coordinate and a 4.9 kHz mode (the highest, which sets the
         explicit step).
-    form : {"exact", "floating"}
+    form : {"auto", "exact", "floating"}
         The compiled right-hand side of the reduced plant's default RK4 loop
-        (:class:`~crank_slider.reduced_kernel.ReducedKernel`). "exact"
-        (default): the restricted equations on the 52-joint lumped tree
-        (:func:`~crank_slider.reduced_kernel.reduced_rhs`). "floating": the
+        (:class:`~crank_slider.reduced_kernel.ReducedKernel`; :attr:`kernel_form`
+        says which one a reduction runs). "auto" (default since issue 12's
+        seventh round): "floating" for the basis its kernel is built and tested
+        for (``rod_modes=0``, ``crank_modes=5``, ``static_correction="pin"``,
+        the defaults), "exact" for any other. "exact": the restricted equations
+        on the 52-joint lumped tree
+        (:func:`~crank_slider.reduced_kernel.reduced_rhs`; the default before,
+        ``ModalReduction(form="exact")`` gives it back). "floating": the
         same model with the crankshaft in the crank frame, to second order in
         its small coordinates (:mod:`crank_slider.floating_kernel`,
         coefficients by :mod:`crank_slider.floating_frame`): max |Mz - Mz_exact|
         / max |Mz| 1.2e-7 and bias forces 8.8e-4 of their largest, measured at
-        a 1432 rpm cycle's states (tests/test_floating_plant.py), and a cheaper
-        right-hand side. Needs
+        a 1432 rpm cycle's states (tests/test_floating_plant.py), and a
+        right-hand side 1.5-1.6x cheaper (``benchmarks/bench_realtime.py
+        --reduced-only --form both``); results differ from the exact form's at
+        the 1e-4 level (README, "The elastic plant in numbers"). "floating"
+        asked for explicitly needs
         ``rod_modes=0`` (its tail merges the rod's bending bodies) and, for now,
         the default basis (``crank_modes=5``, ``static_correction="pin"``: the
         only one its kernel is tested on). The Python right-hand side
@@ -108,7 +116,7 @@ class ModalReduction:
     crank_modes: int = 5
     rod_modes: int = 0
     static_correction: StaticCorrection = "pin"
-    form: Form = "exact"
+    form: Form = "auto"
 
     def __post_init__(self) -> None:
         for name, lo, hi in (("crank_modes", 1, 64), ("rod_modes", 0, 32)):
@@ -118,8 +126,8 @@ class ModalReduction:
         if self.static_correction not in ("none", "pin"):
             raise ValueError("static_correction must be 'none' or 'pin', got "
                              f"{self.static_correction!r}")
-        if self.form not in ("exact", "floating"):
-            raise ValueError(f"form must be 'exact' or 'floating', got {self.form!r}")
+        if self.form not in ("auto", "exact", "floating"):
+            raise ValueError(f"form must be 'auto', 'exact' or 'floating', got {self.form!r}")
         if self.form == "floating" and self.rod_modes != 0:
             raise ValueError("form='floating' needs rod_modes=0 (its tail merges the rod's "
                              f"bending bodies), got rod_modes={self.rod_modes}")
@@ -129,9 +137,18 @@ class ModalReduction:
                              f"{self.crank_modes}, static_correction="
                              f"{self.static_correction!r}")
 
+    @property
+    def kernel_form(self) -> str:
+        """"exact" or "floating": the right-hand side the compiled loop runs (``form``
+        with "auto" resolved: "floating" for the default basis, else "exact")."""
+        if self.form != "auto":
+            return self.form
+        default = (self.crank_modes, self.rod_modes, self.static_correction) == (5, 0, "pin")
+        return "floating" if default else "exact"
+
     def __str__(self) -> str:
         sc = "" if self.static_correction == "none" else f" + static {self.static_correction}"
-        fo = "" if self.form == "exact" else f", {self.form} form"
+        fo = "" if self.kernel_form == "exact" else f", {self.kernel_form} form"
         return f"modal ({self.crank_modes} crank + {self.rod_modes} rod modes{sc}{fo})"
 
     @classmethod

@@ -18,6 +18,7 @@ from crank_slider.dynamics import Forcing, PlantODE
 from crank_slider.events import crank_angle_event
 from crank_slider.integrators import CompiledRK4, FixedStepRK4
 from crank_slider.reduced_kernel import SIGNAL_NAMES
+from crank_slider.reduction import ModalReduction
 from crank_slider.simulate import evaluate_signals
 
 P0 = EngineParameters.default()
@@ -26,7 +27,10 @@ W = 150.0
 
 @pytest.fixture(scope="module")
 def reduced():
-    return CrankSlider(P0, reduction="modal")
+    # the exact form: its compiled loop is checked against the Python scheme it replaces
+    # (the floating form, the default since issue 12's seventh round, is a different
+    # right-hand side: tests/test_floating_plant.py)
+    return CrankSlider(P0, reduction=ModalReduction(form="exact"))
 
 
 @pytest.fixture(scope="module")

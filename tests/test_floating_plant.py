@@ -27,7 +27,7 @@ W = 150.0  # rad/s (1432 rpm)
 
 @pytest.fixture(scope="module")
 def exact():
-    return CrankSlider(P0, reduction="modal")
+    return CrankSlider(P0, reduction=ModalReduction(form="exact"))
 
 
 @pytest.fixture(scope="module")
@@ -58,9 +58,17 @@ def _states(rk, r, n, seed):
 
 
 def test_form_field_is_validated():
-    assert ModalReduction().form == "exact"
+    # "auto" (the default since issue 12's seventh round) runs the floating form on the
+    # basis its kernel is built and tested for, the exact form on any other
+    assert ModalReduction().form == "auto" and ModalReduction().kernel_form == "floating"
+    for kw in (dict(crank_modes=4), dict(rod_modes=1), dict(static_correction="none")):
+        assert ModalReduction(**kw).kernel_form == "exact", kw
+        assert "form" not in str(ModalReduction(**kw))
+    assert ModalReduction(form="exact").kernel_form == "exact"
     assert "floating form" in str(ModalReduction(form="floating"))
-    with pytest.raises(ValueError, match="form must be 'exact' or 'floating', got 'fast'"):
+    assert "floating form" in str(ModalReduction())
+    with pytest.raises(ValueError,
+                       match="form must be 'auto', 'exact' or 'floating', got 'fast'"):
         ModalReduction(form="fast")
     with pytest.raises(ValueError, match=r"form='floating' needs rod_modes=0.*rod_modes=1"):
         ModalReduction(form="floating", rod_modes=1)
@@ -232,3 +240,44 @@ def test_plain_python_kernels_give_the_compiled_results(kernels, cycle):
     assert np.max(np.abs(d_p - d_c) / np.maximum(1.0, np.abs(d_c))) < 1e-9
     assert st_p[:2] == st_c[:2] == (0, 2)
     assert np.max(np.abs(st_p[2] - st_c[2]) / np.maximum(1.0, np.abs(st_c[2]))) < 1e-9
+
+
+def test_default_reduction_runs_the_floating_form_and_says_so():
+    # reduction="modal" (ModalReduction(), form "auto") runs the floating kernel on the
+    # default basis, and another basis the exact one; the run's stats say which
+    t_end = math.radians(20) / W
+    r = simulate(CrankSlider(P0, reduction="modal"), (0.0, t_end), theta_dot0=W)
+    assert r.success and r.stats["compiled"] and r.stats["form"] == "floating"
+    r = simulate(CrankSlider(P0, reduction=ModalReduction(crank_modes=4)), (0.0, t_end),
+                 theta_dot0=W)
+    assert r.success and r.stats["compiled"] and r.stats["form"] == "exact"
+
+
+# a second engine (80 mm stroke, 110 mm rod: tests/test_floating_frame.py's engine_2)
+P1 = P0.replace(crank_radius=0.040, rod_length=0.110)
+
+
+@pytest.mark.parametrize("params", [P0, P1], ids=["default", "engine_2"])
+def test_floating_form_follows_the_exact_form_over_a_firing_cycle(params):
+    # form "auto" runs the floating form on every engine with the default basis, so its
+    # approximation (second order in the small crank coordinates) must hold on engines
+    # other than the one it was developed on. One firing cycle at 1432 rpm, default
+    # start and step, both forms: modal coordinates q1..q4 within 1e-3 of their
+    # amplitude of each other (max |difference| / max |exact|: issue 12's accuracy
+    # criterion, which the approximation must not use up), y1 - theta within 1e-3 RMS
+    # (the 2 % line against the full plant, with room for the step's own error); closure
+    # residual 1e-9 m. Measured (2026-12-17): q1..q4 1.0e-4 / 6.3e-5 / 3.3e-5 / 1.9e-5,
+    # y1 - theta 5.2e-5 on the default engine; 1.2e-4 / 7.5e-5 / 2.7e-5 / 2.5e-5, 6.7e-5
+    # on engine_2; residual 1.3e-10 / 1.2e-10 m.
+    t_end = 4 * math.pi / W
+    rs = {f: simulate(CrankSlider(params, reduction=ModalReduction(form=f)), (0.0, t_end),
+                      theta_dot0=W) for f in ("exact", "floating")}
+    re_, rf = rs["exact"], rs["floating"]
+    assert re_.success and rf.success and rf.stats["form"] == "floating"
+    assert np.array_equal(re_.t, rf.t)
+    errs = {k: float(np.max(np.abs(rf.signals[k] - re_.signals[k]))
+                     / np.max(np.abs(re_.signals[k]))) for k in ("q1", "q2", "q3", "q4")}
+    tw_e, tw_f = re_.y1 - re_.theta, rf.y1 - rf.theta
+    errs["twist_rms"] = float(np.sqrt(np.mean((tw_f - tw_e) ** 2) / np.mean(tw_e**2)))
+    assert max(errs.values()) < 1e-3, errs
+    assert rf.stats["max_constraint_residual"] < 1e-9

@@ -33,7 +33,9 @@ def full():
 
 @pytest.fixture(scope="module")
 def reduced():
-    return CrankSlider(P0, reduction="modal")
+    # the exact form (the restricted equations on the lumped tree); the default form
+    # is "auto" (floating on this basis): the `floating` fixture below
+    return CrankSlider(P0, reduction=ModalReduction(form="exact"))
 
 
 def _random_state(plant, rng, theta=0.7, speed=150.0, defl=1e-4):
@@ -51,7 +53,9 @@ def _random_state(plant, rng, theta=0.7, speed=150.0, defl=1e-4):
 
 def test_default_is_full_and_bad_reduction_is_refused(full, reduced):
     assert full.reduction is None and full.basis is None
-    assert reduced.reduction == ModalReduction()
+    assert CrankSlider(P0, reduction="modal").reduction == ModalReduction()
+    assert ModalReduction().kernel_form == "floating"
+    assert np.array_equal(CrankSlider(P0, reduction="modal").basis.T, reduced.basis.T)
     # default: 5 crank modes and the crank-pin static shape, no rod mode (its 4.1 kHz
     # bending mode is above the 3 kHz to resolve); rod_modes=1 adds it before the shape
     assert reduced.basis.names[-2:] == ("crank_mode_5", "static_pin_1")
@@ -269,7 +273,7 @@ def test_observer_eps_fe_on_the_reduced_plant_within_0_01_of_the_full():
     # 0.08233 / 0.12226 floating, 0.08233 / 0.12227 exact, 0.08265 / 0.12269 full)
     from observer.cases import accuracy_table, run_case
 
-    forms = {"exact": "modal", "floating": ModalReduction(form="floating")}
+    forms = {"exact": ModalReduction(form="exact"), "floating": "modal"}
     for case in (1, 2):
         eps = {}
         for name, red in (("full", None), *forms.items()):

@@ -20,14 +20,14 @@ from crank_slider import CrankSlider, EngineParameters
 from crank_slider import _pin as P
 from crank_slider import tree_kernel as tk
 from crank_slider.plant import STATIONS
-from crank_slider.reduction import reduced_dynamics, reduced_dynamics_reference
+from crank_slider.reduction import ModalReduction, reduced_dynamics, reduced_dynamics_reference
 
 RTOL = 1e-10
 
 
 @pytest.fixture(scope="module")
 def plant():
-    return CrankSlider(EngineParameters.default(), reduction="modal")
+    return CrankSlider(EngineParameters.default(), reduction=ModalReduction(form="exact"))
 
 
 def _rel(a, b):
