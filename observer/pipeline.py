@@ -376,11 +376,13 @@ def _inertia_from_record(ctx: _Context) -> tuple[float | None, dict]:
         DEFAULT_BAND,
         CalibrationError,
         _band_layout,
+        _fit_decimation,
         _inertia_regression,
         _inertia_uncertainty,
     )
 
     nom = ctx.nominal
+    rpc = None
     try:
         lo, hi, rpc, trim = _band_layout(ctx.t, ctx.y["y1"], DEFAULT_BAND)
         z = nom.measured_states(ctx.y_matrix())
@@ -390,7 +392,10 @@ def _inertia_from_record(ctx: _Context) -> tuple[float | None, dict]:
             ctx.t, z[:, 0].copy(), phi, ctx.p_gas, ctx.t_load, _p_omega(nom.params), i0,
             (lo, hi), rpc, trim)
     except CalibrationError as exc:
-        return None, {"inertia_source": "file", "inertia_not_fitted": str(exc)}
+        out = {"inertia_source": "file", "inertia_not_fitted": str(exc)}
+        if rpc is not None:  # the layout was made: the rows the fit would have used
+            out["inertia_fit_row_step"] = _fit_decimation(rpc)
+        return None, out
     _, stderr = _inertia_uncertainty(se, i_lo, i_hi)
     lo_f, hi_f = INERTIA_FIT_RANGE
     reason = None
