@@ -16,7 +16,7 @@ import types
 from collections.abc import Callable, Iterable
 from typing import Any
 
-__all__ = ["compile_functions"]
+__all__ = ["compile_functions", "compile_copy", "without_refcounts"]
 
 
 def compile_functions(functions: Iterable[Callable], *, overrides: dict[str, Any] | None = None,
@@ -100,6 +100,20 @@ def without_refcounts() -> dict[str, Any]:
     RK4 loop 1.35x faster (in one process, against the same source with them;
     results equal to 3e-12 of the state: fast-math's operation order).
 
+    Two rules keep the counts balanced across the boundary between such a function
+    and the counted code around it (numba returns an array as a new reference):
+
+    * it returns no array (its counted caller would release a reference it never
+      got: the memory freed under its owner; a full-plant run crashed in malloc
+      before ``tree_kernel.nle_joint`` stopped returning ``out``);
+    * it calls no counted function that returns an array (it would never release
+      that reference: the array leaks; ``force_kernels.applied_scalars_into`` is
+      ``applied_scalars`` without the return for that reason).
+
+    Inlined calls (``inline="always"``) have no boundary. ``tests/test_numba_cache.py``
+    checks that numba's runtime frees as many arrays as it allocates over runs of
+    the kernels compiled so.
+
     ``_nrt`` is numba's own target option (numba.core.options.DefaultOptions; its
     tests and its maintainers' refcount benchmarks use it). Where a numba release
     does not have it, the options are empty and the functions compile with the
@@ -110,3 +124,26 @@ def without_refcounts() -> dict[str, Any]:
     except ImportError:  # pragma: no cover - numba layout changed
         return {}
     return {"_nrt": False} if hasattr(DefaultOptions, "_nrt") else {}
+
+
+def compile_copy(f: Callable, overrides: dict[str, Any], suffix: str, numba=None,
+                 options: dict[str, Any] | None = None):
+    """``f`` in a copy of its globals where ``overrides`` stand for the names it calls,
+    under a qualified name of its own (``f``'s + ``suffix``), compiled with numba when
+    ``numba`` is given (``cache=True``, ``nogil``, ``options``), else plain Python.
+
+    The name matters: numba's disk cache keys on the qualified name and the code, not
+    on the options, so a copy compiled differently (other callees, other options)
+    must not share the original's name or it would load the original's machine code.
+    Used for one function compiled again against other callees (the floating form's
+    copies of the RK4 loop and the tree kernels, the full plant's signal row), where
+    :func:`compile_functions` compiles a set of functions under their own names.
+    """
+    scope = dict(f.__globals__)
+    scope.update(overrides)
+    g = types.FunctionType(f.__code__, scope, f.__name__ + suffix, f.__defaults__,
+                           f.__closure__)
+    g.__module__, g.__qualname__, g.__doc__ = f.__module__, f.__qualname__ + suffix, f.__doc__
+    if numba is None:
+        return g
+    return numba.njit(cache=True, nogil=True, **(options or {}))(g)

@@ -25,7 +25,7 @@ Equations (one evaluation of :func:`floating_rhs`):
   -g . Rz(z0) (s0 + S1 zc) differentiated;
 * stations about K: angle z0 + st0 + (st1 + 1/2 st2 zc) zc, rate and
   generalized-force rows its derivative;
-* the forces (``force_kernels.applied_scalars``), springs, damping, the reduced
+* the forces (``force_kernels.applied_scalars_into``), springs, damping, the reduced
   KKT solve and the nine powers exactly as ``reduced_kernel.reduced_rhs``.
 
 Its energy (:func:`floating_energies`) is that model's own: 1/2 z_dot^T Mz z_dot,
@@ -35,11 +35,11 @@ the tail's and the crankshaft's gravity potential, 1/2 z^T Kz z.
 from __future__ import annotations
 
 import math
-import types
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
+from . import _jit
 from . import force_kernels as fk
 from . import reduced_kernel as rkm
 from .force_kernels import OUT_F_PISTON, OUT_TORQUES
@@ -61,10 +61,11 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["FloatingArrays", "FloatingWork", "floating_arrays", "new_floating_work",
            "floating_rhs", "floating_energies", "kernels"]
 
-applied_scalars = fk.applied_scalars  # the compiled versions replace these in kernels()
+applied_scalars_into = fk.applied_scalars_into  # the compiled ones replace these
 force_powers = fk.force_powers
 _full_row = rkm._full_row
 joint_state = rkm.joint_state
+_copy = _jit.compile_copy
 signal_row = rkm.signal_row
 
 
@@ -283,7 +284,7 @@ def floating_rhs(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v, t, y, dy
         theta += tl.p_theta[c] * y[c]
         theta_dot += tl.p_theta[c] * y[nr + c]
     v_p = vt[ip]
-    applied_scalars(consts, gas_tab, t, tw.ang[_PIN], tw.w_st[_PIN], v_p, theta,
+    applied_scalars_into(consts, gas_tab, t, tw.ang[_PIN], tw.w_st[_PIN], v_p, theta,
                     theta_dot, fo)
     f_p = fo[OUT_F_PISTON]
     p_damp = 0.0
@@ -405,7 +406,6 @@ def floating_station_accelerations(tr, w, zdd, out):
                 sa += ST2[ra, b] * zcd[b]
             s += sa * zcd[a]
         out[k] = s
-    return out
 
 
 def floating_energies(tr, w):
@@ -481,20 +481,6 @@ def floating_signals_at(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, ts, Q, 
 _COMPILED: dict | None = None
 
 
-def _copy(f, overrides: dict, suffix: str, numba=None, options=None):
-    """``f`` in a copy of its globals where ``overrides`` stand for the names it calls,
-    under a qualified name of its own (numba's disk cache keys on the qualified
-    name), compiled with numba when ``numba`` is given (else plain Python)."""
-    scope = dict(f.__globals__)
-    scope.update(overrides)
-    g = types.FunctionType(f.__code__, scope, f.__name__ + suffix, f.__defaults__,
-                           f.__closure__)
-    g.__module__, g.__qualname__, g.__doc__ = f.__module__, f.__qualname__ + suffix, f.__doc__
-    if numba is None:
-        return g
-    return numba.njit(cache=True, nogil=True, **(options or {}))(g)
-
-
 def _assemble(numba, rks, fks, options, *, inline_tree: bool = True, suffix: str = "") -> dict:
     """The floating form's kernels by ``ReducedKernel``'s names, compiled (numba given)
     or plain Python: this module's functions, and ``reduced_kernel``'s RK4 loop and
@@ -503,16 +489,13 @@ def _assemble(numba, rks, fks, options, *, inline_tree: bool = True, suffix: str
     inline (numba IR), not the shared dispatchers. ``suffix`` names a variant's copies
     (numba's disk cache keys on the qualified name)."""
     own = {}
-    base = {"applied_scalars": fks["applied_scalars"], "force_powers": fks["force_powers"],
+    base = {"applied_scalars_into": fks["applied_scalars_into"],
+            "force_powers": fks["force_powers"],
             "_full_row": rks["_full_row"], "joint_state": rks["joint_state"]}
     # the right-hand side, its rows and the tree copies it inlines allocate nothing: they
     # compile without numba's reference counting (_jit.without_refcounts: 1.35x on the
     # RK4 loop); the loops, which allocate their scratch, keep it
-    lean = None
-    if numba is not None:
-        from ._jit import without_refcounts
-
-        lean = dict(options or {}, **without_refcounts())
+    lean = None if numba is None else dict(options or {}, **_jit.without_refcounts())
     if inline_tree and numba is not None:
         from . import tree_kernel as tk
 
@@ -566,5 +549,5 @@ def python_kernels() -> dict:
     """:func:`kernels` as plain Python (numba missing: slow, the same results)."""
     rks = {n: getattr(rkm, n) for n in ("_full_row", "_stage_failure", "hermite_eval",
                                         "joint_state")}
-    fks = {"applied_scalars": fk.applied_scalars, "force_powers": fk.force_powers}
+    fks = {"applied_scalars_into": fk.applied_scalars_into, "force_powers": fk.force_powers}
     return _assemble(None, rks, fks, None)

@@ -72,7 +72,8 @@ from .load import Dynamometer, LoadModel, LoadStep, dyno_integral, dyno_torque, 
 __all__ = [
     "STATIONS", "FRICTION_TERMS", "FRICTION_FIELDS", "N_OUT", "OUT_P_GAS", "OUT_T_LOAD",
     "OUT_F_PISTON", "OUT_TORQUES", "OUT_FRICTION", "CompiledForcing", "ForcingNotCompilable",
-    "applied_scalars", "piston_scalars", "assemble_forces", "force_powers", "plant_forces",
+    "applied_scalars", "applied_scalars_into", "piston_scalars", "assemble_forces",
+    "force_powers", "plant_forces",
     "gas_scalar", "load_scalar", "compile_forcing", "plant_consts", "kernels", "kernel",
     "numba_available",
 ]
@@ -243,9 +244,18 @@ def applied_scalars(consts, gas_tab, t, ang_pin, w_pin, v_piston, theta, theta_d
     out : ndarray, shape (N_OUT,)
         Written as the module docstring lays out.
     """
+    applied_scalars_into(consts, gas_tab, t, ang_pin, w_pin, v_piston, theta, theta_dot, out)
+    return out
+
+
+def applied_scalars_into(consts, gas_tab, t, ang_pin, w_pin, v_piston, theta, theta_dot,
+                         out):
+    """:func:`applied_scalars` returning nothing: for a caller compiled without numba's
+    reference counting (``_jit.without_refcounts``), which would never release the
+    reference to ``out`` that a returned array carries."""
     p_gas = gas_scalar(consts, gas_tab, ang_pin)
     t_load = load_scalar(consts, t, theta, theta_dot)
-    return piston_scalars(consts, p_gas, t_load, ang_pin, w_pin, v_piston, out)
+    piston_scalars(consts, p_gas, t_load, ang_pin, w_pin, v_piston, out)
 
 
 def assemble_forces(consts, scalars, q, v, jz, k_idx, k, c_mat, i_piston, tau, power):
@@ -338,8 +348,8 @@ def plant_forces(consts, gas_tab, t, q, v, jz, angles, crank_idx, crank_w, k_idx
 # The functions compiled together; _friction_terms gets _KERNEL_MATH as its xp.
 _KERNEL_FUNCTIONS = (_friction_terms, _window, _step, _inv_sqrt_speed, _float_maximum,
                      pchip_eval, dyno_integral, dyno_torque, step_fraction, _friction_params,
-                     load_scalar, gas_scalar, piston_scalars, applied_scalars, force_powers,
-                     assemble_forces, plant_forces)
+                     load_scalar, gas_scalar, piston_scalars, applied_scalars_into,
+                     applied_scalars, force_powers, assemble_forces, plant_forces)
 _INLINE = ("_step", "_window", "_inv_sqrt_speed", "_float_maximum", "dyno_integral",
            "dyno_torque", "step_fraction", "_friction_params")
 # The pure-Python kernels' xp: the scalar path's (Python floats, numpy's tanh in

@@ -64,7 +64,6 @@ Units: SI (rad, m, s, kg, N, N m, Pa) throughout.
 from __future__ import annotations
 
 import math
-import types
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -941,22 +940,10 @@ _FUNCTIONS = (_a1, _a2, _a3, _trees, _trees_light, _trees_with, ancestor_runs,
               full_inverse_mass, _station_acc_jz, full_signals, full_project, closure_at)
 _INLINE = ("_a1", "_a2", "_a3", "_trees", "_trees_light", "_trees_with", "_extras",
            "_composite_force")
+#: full_rhs and the kernels it calls (none allocates): compiled without reference counts
+_LEAN = ("full_rhs", "tree_pass_full", "full_accelerations_compact", "crba_compact",
+         "ltl_compact", "_composite_inertias")
 _COMPILED: dict | None = None
-
-
-def _compile_copy(f, overrides: dict, suffix: str):
-    """``f`` compiled with numba in a copy of its globals where ``overrides`` stand for
-    the names it calls, under a qualified name of its own (numba's disk cache keys
-    on the qualified name: the copy must not load the original's machine code)."""
-    from ._numba_cache import import_numba
-
-    numba = import_numba()
-    scope = dict(f.__globals__)
-    scope.update(overrides)
-    g = types.FunctionType(f.__code__, scope, f.__name__ + suffix, f.__defaults__,
-                           f.__closure__)
-    g.__module__, g.__qualname__, g.__doc__ = f.__module__, f.__qualname__ + suffix, f.__doc__
-    return numba.njit(cache=True, nogil=True)(g)
 
 
 def kernels() -> dict | None:
@@ -973,28 +960,39 @@ def kernels() -> dict | None:
             return None
         from . import _jit
         from . import reduced_kernel as rkm
+        from . import tree_kernel as tk
+        from ._numba_cache import import_numba
 
+        numba = import_numba()
         # fast-math without the no-NaN / no-Inf assumptions (a non-finite state stays
         # detectable), no division-by-zero checks: tree_kernel's options
         opts = {"fastmath": {"nsz", "arcp", "contract", "reassoc"}, "error_model": "numpy"}
+        # the right-hand side and what it calls allocate nothing: compiled without numba's
+        # reference counting (_jit.without_refcounts), with copies of the tree kernels it
+        # calls compiled so too (the shared ones count every array of their tuple
+        # arguments on entry): full_rhs 25.5 -> 22.0 us (in one process, results to 2e-13)
+        lean = dict(opts, **_jit.without_refcounts())
+        tree = {f.__name__: _jit.compile_copy(f.py_func, {}, "_lean", numba, lean)
+                for f in (tk.tree_pass, tk.nle_joint)}
         sa = _jit.compile_functions([_station_acc_jz], options=opts)
         if sa is None:  # pragma: no cover - numba imported by force_kernels
             return None
-        row = _compile_copy(rkm.signal_row, {"station_accelerations": sa["_station_acc_jz"]},
-                            "_jz")
+        row = _jit.compile_copy(rkm.signal_row,
+                                {"station_accelerations": sa["_station_acc_jz"]}, "_jz", numba)
         out = _jit.compile_functions(_FUNCTIONS, overrides={"plant_forces": fks["plant_forces"],
-                                                            "signal_row": row},
-                                     inline=_INLINE, options=opts)
+                                                            "signal_row": row, **tree},
+                                     inline=_INLINE, options=opts,
+                                     function_options={n: lean for n in _LEAN})
         if out is None:  # pragma: no cover - numba imported by force_kernels
             return None
         out["signal_row"] = row
         rks = rkm.kernels()
-        out["signals_at"] = _compile_copy(
+        out["signals_at"] = _jit.compile_copy(
             rkm.signals_at, {"mass_reduced": out["_no_mass"],
                              "signal_row": rks["signal_row"],  # one row's algebra, compiled
                              "reduced_accelerations": out["_kkt_identity"],
                              "applied_scalars": fks["applied_scalars"],
-                             "force_powers": fks["force_powers"]}, "_full")
+                             "force_powers": fks["force_powers"]}, "_full", numba)
         _COMPILED = out
     return _COMPILED
 

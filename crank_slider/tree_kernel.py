@@ -695,8 +695,11 @@ def _momentum(m, cx, cy, cz, Ic, v0, v1, v2, w0, w1, w2):
 
 @_njit
 def nle_joint(tr, w, out):
-    """Pinocchio's nonlinear effects (Coriolis, centrifugal, gravity) per joint, (nj,),
-    N m / N, at the state of the last :func:`tree_pass`. Writes w.F."""
+    """Pinocchio's nonlinear effects (Coriolis, centrifugal, gravity) per joint into out
+    (nj,), N m / N, at the state of the last :func:`tree_pass`. Writes w.F. Returns
+    nothing: the full plant runs a copy compiled without numba's reference counting,
+    and a returned array would carry a reference its callers never take
+    (``_jit.without_refcounts``)."""
     nj = tr.ints[0]
     g = tr.gravity
     V, A, F = w.V, w.A, w.F
@@ -728,7 +731,6 @@ def nle_joint(tr, w, out):
         if par >= 0:
             for a in range(6):
                 F[par, a] += F[i, a]
-    return out
 
 
 @_njit
