@@ -116,7 +116,8 @@ def anatomy(plant, log=print, **kw) -> dict:
     return out
 
 
-def reduced_compiled(repeats: int = 3, log=print, forms: tuple[str, ...] = ("exact",)) -> dict:
+def reduced_compiled(repeats: int = 3, log=print,
+                     forms: tuple[str, ...] = ("floating",)) -> dict:
     """The reduced plant's default (compiled RK4) at 1432 rpm, one cycle: real-time factor,
     wall and CPU, best of ``repeats`` in this process (numba's compile / cache load
     happens in the warm-up run before), and where its time goes: the compiled steps
@@ -582,10 +583,11 @@ if __name__ == "__main__":
     ap.add_argument("--reduced-only", action="store_true",
                     help="only the reduced plant's compiled default (reduced_compiled); "
                          "writes realtime_reduced.json")
-    ap.add_argument("--form", choices=("exact", "floating", "both"), default="exact",
+    ap.add_argument("--form", choices=("exact", "floating", "both"), default="floating",
                     help="--reduced-only: the reduced plant's right-hand side "
-                         "(ModalReduction.form); 'both' measures exact and floating "
-                         "interleaved in one process")
+                         "(ModalReduction.form; 'floating' is what the default "
+                         "reduction='modal' runs since issue 12's seventh round); 'both' "
+                         "measures exact and floating interleaved in one process")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
     if a.full_only:

@@ -110,7 +110,7 @@ def without_refcounts() -> dict[str, Any]:
       that reference: the array leaks; ``force_kernels.applied_scalars_into`` is
       ``applied_scalars`` without the return for that reason).
 
-    Inlined calls (``inline="always"``) have no boundary. ``tests/test_numba_cache.py``
+    Inlined calls (``inline="always"``) have no boundary. ``tests/test_refcounts.py``
     checks that numba's runtime frees as many arrays as it allocates over runs of
     the kernels compiled so.
 

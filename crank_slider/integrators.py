@@ -602,13 +602,21 @@ class CompiledRK4(_CompiledKernelCache):
         chunks whose step ``align_outputs`` chose so that every output time inside the
         chunk is a step end (the step, and so the trajectory, then depends on the
         output grid: by ~2.5e-4 of the modal amplitudes at 1432 rpm, within the
-        accuracy criterion's 1e-3), and ``form``: the right-hand side the compiled chunks
-        ran ("exact" or "floating", ``ModalReduction.kernel_form``)."""
+        accuracy criterion's 1e-3), and ``form``: the right-hand side the chunks ran,
+        "floating" or "exact" (the compiled kernel's, :attr:`ReducedKernel.form
+        <crank_slider.reduced_kernel.ReducedKernel.form>`; chunks run in Python run the
+        exact form), "floating + exact" for a run that mixed them."""
         out = super().run_info(ode)
         out["aligned_steps"] = int(ode.__dict__.get("_rk4_aligned_chunks", 0))
-        reduction = getattr(ode.plant, "reduction", None)
-        if reduction is not None:
-            out["form"] = reduction.kernel_form
+        kern = self.kernel(ode)
+        compiled, python = _chunk_counts(ode)
+        forms = []
+        if kern is not None and compiled:
+            forms.append(kern.form)
+        if python and "exact" not in forms:
+            forms.append("exact")
+        if forms:
+            out["form"] = " + ".join(forms)
         return out
 
     def _unsuitable(self, plant) -> str | None:

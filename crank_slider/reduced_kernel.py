@@ -544,8 +544,15 @@ class ReducedKernel:
         self.forcing = forcing
         self.cf = _compiled_forcing(plant, forcing)
         #: "exact" or "floating": the right-hand side the loops run
-        #: (ModalReduction.kernel_form: its ``form``, "auto" resolved)
-        self.form = plant.reduction.kernel_form
+        #: (ModalReduction.kernel_form: its ``form``, "auto" resolved; "auto" runs the
+        #: exact form on a lumping other than the default one, which the floating
+        #: kernel is not tested on)
+        from .urdf import ElasticSpec
+
+        form = plant.reduction.kernel_form
+        if plant.reduction.form == "auto" and plant.spec != ElasticSpec():
+            form = "exact"
+        self.form = form
         if self.form == "floating":
             from . import floating_kernel as flk
 

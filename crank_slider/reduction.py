@@ -93,7 +93,8 @@ class ModalReduction:
         says which one a reduction runs). "auto" (default since issue 12's
         seventh round): "floating" for the basis its kernel is built and tested
         for (``rod_modes=0``, ``crank_modes=5``, ``static_correction="pin"``,
-        the defaults), "exact" for any other. "exact": the restricted equations
+        the defaults) on the default lumping (``ElasticSpec()``), "exact" for
+        any other. "exact": the restricted equations
         on the 52-joint lumped tree
         (:func:`~crank_slider.reduced_kernel.reduced_rhs`; the default before,
         ``ModalReduction(form="exact")`` gives it back). "floating": the
@@ -140,7 +141,9 @@ class ModalReduction:
     @property
     def kernel_form(self) -> str:
         """"exact" or "floating": the right-hand side the compiled loop runs (``form``
-        with "auto" resolved: "floating" for the default basis, else "exact")."""
+        with "auto" resolved: "floating" for the default basis, else "exact"; a plant
+        lumped otherwise than by the default ``ElasticSpec`` runs "auto" exact, see
+        :attr:`ReducedKernel.form <crank_slider.reduced_kernel.ReducedKernel.form>`)."""
         if self.form != "auto":
             return self.form
         default = (self.crank_modes, self.rod_modes, self.static_correction) == (5, 0, "pin")

@@ -735,7 +735,8 @@ def nle_joint(tr, w, out):
 
 @_njit
 def nle_reduced(tr, w, hj):
-    """w.h = T^T nle (nr,) at the last :func:`tree_pass`; ``hj`` (nj,) scratch gets nle."""
+    """w.h = T^T nle (nr,) at the last :func:`tree_pass`; ``hj`` (nj,) scratch gets nle.
+    Returns nothing (the rules of ``_jit.without_refcounts``: lean callers run it)."""
     nle_joint(tr, w, hj)
     nj = tr.ints[0]
     nr = tr.ints[1]
@@ -746,7 +747,6 @@ def nle_reduced(tr, w, hj):
         for kk in range(tr.tnz_n[i]):
             c = tr.tnz[i, kk]
             w.h[c] += tr.T[i, c] * hi
-    return w.h
 
 
 @_njit
@@ -754,14 +754,16 @@ def mass_reduced(tr, w):
     """w.Mz = T^T M T (nr, nr) at the last :func:`tree_pass`: the sum over bodies of
     (J_b T)^T I_b (J_b T), on each body's active columns (kg m^2, kg):
     :func:`mass_reduced_into` with scratch of its own."""
-    return mass_reduced_into(tr, w, np.empty((tr.ints[1], 6)))
+    mass_reduced_into(tr, w, np.empty((tr.ints[1], 6)))
+    return w.Mz
 
 
 @_njit_inline
 def mass_reduced_into(tr, w, jbw):
     """:func:`mass_reduced` with its scratch ``jbw`` (nr, 6) given: for a caller
     compiled without numba's reference counting, which cannot allocate
-    (:mod:`crank_slider.floating_kernel`).
+    (:mod:`crank_slider.floating_kernel`). Writes w.Mz and returns nothing (the
+    rules of ``_jit.without_refcounts``).
 
     Each body's active columns of J_b T and their momenta are gathered into
     contiguous (columns, 6) rows first (in ``jbw``, ``w.mom``), so the pair products
@@ -806,7 +808,6 @@ def mass_reduced_into(tr, w, jbw):
         for a in range(b):
             # act is ascending, so only Mz[a, b] with a <= b was filled
             Mz[b, a] = Mz[a, b]
-    return Mz
 
 
 @_njit

@@ -245,12 +245,25 @@ def test_plain_python_kernels_give_the_compiled_results(kernels, cycle):
 def test_default_reduction_runs_the_floating_form_and_says_so():
     # reduction="modal" (ModalReduction(), form "auto") runs the floating kernel on the
     # default basis, and another basis the exact one; the run's stats say which
+    # (stats["form"] is the kernel's own: ReducedKernel.form), and a run whose forcing
+    # does not compile (a load function) runs the Python right-hand side: exact
+    from crank_slider.urdf import ElasticSpec
+
     t_end = math.radians(20) / W
-    r = simulate(CrankSlider(P0, reduction="modal"), (0.0, t_end), theta_dot0=W)
+    default = CrankSlider(P0, reduction="modal")
+    forcing = Forcing(WiebeDieselPressure.for_engine(P0), P0.crankcase_pressure, 0.0, True)
+    assert ReducedKernel(default, forcing).form == "floating"
+    r = simulate(default, (0.0, t_end), theta_dot0=W)
     assert r.success and r.stats["compiled"] and r.stats["form"] == "floating"
+    r = simulate(default, (0.0, t_end), theta_dot0=W, load=lambda t: 20.0)
+    assert r.success and not r.stats["compiled"] and r.stats["form"] == "exact"
     r = simulate(CrankSlider(P0, reduction=ModalReduction(crank_modes=4)), (0.0, t_end),
                  theta_dot0=W)
     assert r.success and r.stats["compiled"] and r.stats["form"] == "exact"
+    # another lumping: "auto" runs the exact form there (the floating kernel is tested on
+    # the default one only)
+    spec = ElasticSpec(crank_segments=3)
+    assert ReducedKernel(CrankSlider(P0, spec=spec, reduction="modal"), forcing).form == "exact"
 
 
 # a second engine (80 mm stroke, 110 mm rod: tests/test_floating_frame.py's engine_2)
@@ -273,11 +286,15 @@ def test_floating_form_follows_the_exact_form_over_a_firing_cycle(params):
     rs = {f: simulate(CrankSlider(params, reduction=ModalReduction(form=f)), (0.0, t_end),
                       theta_dot0=W) for f in ("exact", "floating")}
     re_, rf = rs["exact"], rs["floating"]
-    assert re_.success and rf.success and rf.stats["form"] == "floating"
+    assert re_.success and rf.success
+    assert rf.stats["form"] == "floating" and re_.stats["form"] == "exact"
     assert np.array_equal(re_.t, rf.t)
     errs = {k: float(np.max(np.abs(rf.signals[k] - re_.signals[k]))
                      / np.max(np.abs(re_.signals[k]))) for k in ("q1", "q2", "q3", "q4")}
     tw_e, tw_f = re_.y1 - re_.theta, rf.y1 - rf.theta
     errs["twist_rms"] = float(np.sqrt(np.mean((tw_f - tw_e) ** 2) / np.mean(tw_e**2)))
     assert max(errs.values()) < 1e-3, errs
+    # and they are two models (a run of one kernel twice would give zeros): the smallest
+    # measured difference is 1.9e-5
+    assert min(errs.values()) > 1e-7, errs
     assert rf.stats["max_constraint_residual"] < 1e-9
