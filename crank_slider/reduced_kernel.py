@@ -532,7 +532,7 @@ class ReducedKernel:
     form : {"exact", "floating"}
         The right-hand side the kernels run: :func:`reduced_rhs` on the plant's
         tree, or :func:`crank_slider.floating_kernel.floating_rhs` (the plant's
-        ``ModalReduction(form=...).kernel_form``).
+        ``ModalReduction(form=...).form_for(plant.spec)``).
     compiled : bool
         Whether numba compiled the kernels (else the same functions run in Python).
     """
@@ -544,15 +544,8 @@ class ReducedKernel:
         self.forcing = forcing
         self.cf = _compiled_forcing(plant, forcing)
         #: "exact" or "floating": the right-hand side the loops run
-        #: (ModalReduction.kernel_form: its ``form``, "auto" resolved; "auto" runs the
-        #: exact form on a lumping other than the default one, which the floating
-        #: kernel is not tested on)
-        from .urdf import ElasticSpec
-
-        form = plant.reduction.kernel_form
-        if plant.reduction.form == "auto" and plant.spec != ElasticSpec():
-            form = "exact"
-        self.form = form
+        #: (ModalReduction.form_for this plant's lumping: "auto" resolved)
+        self.form = plant.reduction.form_for(plant.spec)
         if self.form == "floating":
             from . import floating_kernel as flk
 

@@ -89,8 +89,8 @@ class ModalReduction:
         explicit step).
     form : {"auto", "exact", "floating"}
         The compiled right-hand side of the reduced plant's default RK4 loop
-        (:class:`~crank_slider.reduced_kernel.ReducedKernel`; :attr:`kernel_form`
-        says which one a reduction runs). "auto" (default since issue 12's
+        (:class:`~crank_slider.reduced_kernel.ReducedKernel`; :meth:`form_for`
+        says which one a reduction runs on a plant). "auto" (default since issue 12's
         seventh round): "floating" for the basis its kernel is built and tested
         for (``rod_modes=0``, ``crank_modes=5``, ``static_correction="pin"``,
         the defaults) on the default lumping (``ElasticSpec()``), "exact" for
@@ -105,7 +105,7 @@ class ModalReduction:
         a 1432 rpm cycle's states (tests/test_floating_plant.py), and a
         right-hand side 1.5-1.6x cheaper (``benchmarks/bench_realtime.py
         --reduced-only --form both``); results differ from the exact form's at
-        the 1e-4 level (README, "The elastic plant in numbers"). "floating"
+        the 1e-4 level (README, "Speed", the floating-frame form's entry). "floating"
         asked for explicitly needs
         ``rod_modes=0`` (its tail merges the rod's bending bodies) and, for now,
         the default basis (``crank_modes=5``, ``static_correction="pin"``: the
@@ -138,16 +138,23 @@ class ModalReduction:
                              f"{self.crank_modes}, static_correction="
                              f"{self.static_correction!r}")
 
-    @property
-    def kernel_form(self) -> str:
-        """"exact" or "floating": the right-hand side the compiled loop runs (``form``
-        with "auto" resolved: "floating" for the default basis, else "exact"; a plant
-        lumped otherwise than by the default ``ElasticSpec`` runs "auto" exact, see
-        :attr:`ReducedKernel.form <crank_slider.reduced_kernel.ReducedKernel.form>`)."""
+    def form_for(self, spec=None) -> str:
+        """"exact" or "floating": the right-hand side the compiled loop runs on a plant
+        lumped by ``spec`` (an ``ElasticSpec``; None: the default one), ``form`` with
+        "auto" resolved: "floating" for the default basis on the default lumping (the
+        only ones its kernel is tested on), else "exact"."""
         if self.form != "auto":
             return self.form
-        default = (self.crank_modes, self.rod_modes, self.static_correction) == (5, 0, "pin")
+        from .urdf import ElasticSpec
+
+        default = ((self.crank_modes, self.rod_modes, self.static_correction) == (5, 0, "pin")
+                   and (spec is None or spec == ElasticSpec()))
         return "floating" if default else "exact"
+
+    @property
+    def kernel_form(self) -> str:
+        """:meth:`form_for` the default lumping."""
+        return self.form_for(None)
 
     def __str__(self) -> str:
         sc = "" if self.static_correction == "none" else f" + static {self.static_correction}"

@@ -65,6 +65,13 @@ def test_form_field_is_validated():
         assert ModalReduction(**kw).kernel_form == "exact", kw
         assert "form" not in str(ModalReduction(**kw))
     assert ModalReduction(form="exact").kernel_form == "exact"
+    # on another lumping "auto" is exact; a form asked for by name is that form
+    from crank_slider.urdf import ElasticSpec
+
+    assert ModalReduction().form_for(ElasticSpec(crank_segments=3)) == "exact"
+    assert ModalReduction().form_for(ElasticSpec()) == "floating"
+    assert ModalReduction(form="floating").form_for(ElasticSpec(crank_segments=3)) == \
+        "floating"
     assert "floating form" in str(ModalReduction(form="floating"))
     assert "floating form" in str(ModalReduction())
     with pytest.raises(ValueError,
