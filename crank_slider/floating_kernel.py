@@ -285,7 +285,7 @@ def floating_rhs(tr, w, hj, consts, gas_tab, fo, tau_z, zdd, lam, q, v, t, y, dy
         theta_dot += tl.p_theta[c] * y[nr + c]
     v_p = vt[ip]
     applied_scalars_into(consts, gas_tab, t, tw.ang[_PIN], tw.w_st[_PIN], v_p, theta,
-                    theta_dot, fo)
+                         theta_dot, fo)
     f_p = fo[OUT_F_PISTON]
     p_damp = 0.0
     for a in range(nr):

@@ -759,14 +759,14 @@ def mass_reduced(tr, w):
 
 
 @_njit_inline
-def mass_reduced_into(tr, w, jbw):
-    """:func:`mass_reduced` with its scratch ``jbw`` (nr, 6) given: for a caller
+def mass_reduced_into(tr, w, jb):
+    """:func:`mass_reduced` with its scratch ``jb`` (nr, 6) given: for a caller
     compiled without numba's reference counting, which cannot allocate
     (:mod:`crank_slider.floating_kernel`). Writes w.Mz and returns nothing (the
     rules of ``_jit.without_refcounts``).
 
     Each body's active columns of J_b T and their momenta are gathered into
-    contiguous (columns, 6) rows first (in ``jbw``, ``w.mom``), so the pair products
+    contiguous (columns, 6) rows first (in ``jb``, ``w.mom``), so the pair products
     read unit-stride rows (22 % faster than reading ``w.Jr`` across its column
     stride, measured in one process, bitwise-close results)."""
     nj = tr.ints[0]
@@ -788,12 +788,12 @@ def mass_reduced_into(tr, w, jbw):
             c = tr.act[i, kk]
             j0, j1, j2 = Jr[i, 0, c], Jr[i, 1, c], Jr[i, 2, c]
             j3, j4, j5 = Jr[i, 3, c], Jr[i, 4, c], Jr[i, 5, c]
-            jbw[kk, 0] = j0
-            jbw[kk, 1] = j1
-            jbw[kk, 2] = j2
-            jbw[kk, 3] = j3
-            jbw[kk, 4] = j4
-            jbw[kk, 5] = j5
+            jb[kk, 0] = j0
+            jb[kk, 1] = j1
+            jb[kk, 2] = j2
+            jb[kk, 3] = j3
+            jb[kk, 4] = j4
+            jb[kk, 5] = j5
             h = _momentum(m, cx, cy, cz, Ic, j0, j1, j2, j3, j4, j5)
             for a in range(6):
                 mom[kk, a] = h[a]
@@ -802,8 +802,8 @@ def mass_reduced_into(tr, w, jbw):
             m0, m1, m2 = mom[kb, 0], mom[kb, 1], mom[kb, 2]
             m3, m4, m5 = mom[kb, 3], mom[kb, 4], mom[kb, 5]
             for ka in range(kb + 1):
-                Mz[tr.act[i, ka], cb] += (jbw[ka, 0] * m0 + jbw[ka, 1] * m1 + jbw[ka, 2] * m2
-                                          + jbw[ka, 3] * m3 + jbw[ka, 4] * m4 + jbw[ka, 5] * m5)
+                Mz[tr.act[i, ka], cb] += (jb[ka, 0] * m0 + jb[ka, 1] * m1 + jb[ka, 2] * m2
+                                          + jb[ka, 3] * m3 + jb[ka, 4] * m4 + jb[ka, 5] * m5)
     for b in range(nr):
         for a in range(b):
             # act is ascending, so only Mz[a, b] with a <= b was filled
@@ -821,7 +821,7 @@ def reduced_accelerations(tr, w, tau_z, zdd, lam):
 
 
 @_njit_inline
-def reduced_accelerations_into(tr, w, tau_z, zdd, lam, Yw):
+def reduced_accelerations_into(tr, w, tau_z, zdd, lam, Y):
     """The reduced KKT solve at the last :func:`tree_pass`, :func:`nle_reduced` and
     :func:`mass_reduced`:
 
@@ -836,7 +836,7 @@ def reduced_accelerations_into(tr, w, tau_z, zdd, lam, Yw):
     :func:`~crank_slider.reduction.reduced_dynamics_reference` returns it);
     returns 0, or k > 0 if Mz (k <= nr) or the Schur matrix is singular.
     L^-1 [Gz^T | f] is kept as rows (one per closure row and f), so every
-    inner product runs over unit-stride memory: ``Yw`` (3 nc + 1, nr), given (as
+    inner product runs over unit-stride memory: ``Y`` (3 nc + 1, nr), given (as
     :func:`mass_reduced_into`'s scratch).
     """
     nr = tr.ints[1]
@@ -863,7 +863,7 @@ def reduced_accelerations_into(tr, w, tau_z, zdd, lam, Yw):
     # Y[c] = L^-1 (row c of Gz, c < nc3; f = tau_z - h, c = nc3), as rows
     m = nc3 + 1
     for c in range(m):
-        yc = Yw[c]
+        yc = Y[c]
         for i in range(nr):
             s = w.G[c, i] if c < nc3 else tau_z[i] - w.h[i]
             Li = L[i]
@@ -871,11 +871,11 @@ def reduced_accelerations_into(tr, w, tau_z, zdd, lam, Yw):
                 s -= Li[k] * yc[k]
             yc[i] = s / Li[i]
     # Schur system S lam = b - Y_G^T y_f, S = Y_G^T Y_G (in rows nr.. of the scratch)
-    yf = Yw[nc3]
+    yf = Y[nc3]
     for a in range(nc3):
-        ya = Yw[a]
+        ya = Y[a]
         for b in range(nc3):
-            yb = Yw[b]
+            yb = Y[b]
             s = 0.0
             for i in range(nr):
                 s += ya[i] * yb[i]
@@ -893,7 +893,7 @@ def reduced_accelerations_into(tr, w, tau_z, zdd, lam, Yw):
         zdd[i] = yf[i]
     for a in range(nc3):
         la = S[a, nc3]
-        ya = Yw[a]
+        ya = Y[a]
         for i in range(nr):
             zdd[i] += ya[i] * la
         lam[a] = -la
